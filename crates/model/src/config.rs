@@ -1,0 +1,295 @@
+//! The rig parameter file (`config/rig.toml`): loading with serde + toml, and validation.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::{EndStops, JointDamping, MotorParams, Plant};
+use crate::joint::{JointModel, LinkParams};
+use crate::tsa::StringParams;
+
+/// One rig's physical parameters, as read from a rig file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigParams {
+    /// Short name of the parameter set (for example `"M"`).
+    pub name: String,
+    /// What this rig is.
+    #[serde(default)]
+    pub description: String,
+    /// The strings of both actuators.
+    pub strings: StringParams,
+    /// The link and its pulley.
+    pub link: LinkParams,
+    /// Both motors.
+    pub motor: MotorParams,
+    /// The link damping model.
+    pub damping: JointDamping,
+}
+
+/// One thing wrong with a rig file: where, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// The dotted key, e.g. `link.p0_m`.
+    pub key: String,
+    /// Why the value is rejected.
+    pub reason: String,
+}
+
+/// A rig file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML or does not match the schema (a missing or unknown key,
+    /// a wrong type). toml's message names the key.
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// toml's message, with line and column.
+        message: String,
+    },
+    /// Values parsed but are physically invalid.
+    #[error("{file}: {}", ProblemList(.problems))]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// Every problem found.
+        problems: Vec<Problem>,
+    },
+}
+
+struct ProblemList<'a>(&'a [Problem]);
+
+impl fmt::Display for ProblemList<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, p) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str("; ")?;
+            }
+            write!(f, "key `{}`: {}", p.key, p.reason)?;
+        }
+        Ok(())
+    }
+}
+
+/// Parse TOML text into `T`, naming `file` in errors. For use by every vsj config file.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, file: &Path) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError::Parse {
+        file: file.to_path_buf(),
+        message: describe_toml_error(&e, text),
+    })
+}
+
+/// toml's message on one line, prefixed with the line number where it points.
+fn describe_toml_error(e: &toml::de::Error, text: &str) -> String {
+    let msg = e.message().trim().to_string();
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            // Name the table too: toml's "missing field" points at the table, not the key.
+            let line_end = text[before.len()..].find('\n').map_or(text.len(), |i| before.len() + i);
+            let table = text[..line_end]
+                .lines()
+                .rev()
+                .map(str::trim)
+                .find(|l| l.starts_with('[') && l.ends_with(']'));
+            match table {
+                Some(t) => format!("line {line} (in {t}): {msg}"),
+                None => format!("line {line}: {msg}"),
+            }
+        }
+        None => msg,
+    }
+}
+
+/// Read and parse a TOML file into `T`, naming the file in errors.
+pub fn load_toml<T: serde::de::DeserializeOwned>(file: &Path) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(file).map_err(|source| ConfigError::Read {
+        file: file.to_path_buf(),
+        source,
+    })?;
+    parse_toml(&text, file)
+}
+
+/// Collects validation problems with their keys.
+#[derive(Debug, Default)]
+pub struct Checker {
+    problems: Vec<Problem>,
+}
+
+impl Checker {
+    /// Record a problem at `key`.
+    pub fn fail(&mut self, key: &str, reason: impl Into<String>) {
+        self.problems.push(Problem {
+            key: key.to_string(),
+            reason: reason.into(),
+        });
+    }
+
+    /// Require a finite value `> 0`.
+    pub fn positive(&mut self, key: &str, v: f64) {
+        if !(v.is_finite() && v > 0.0) {
+            self.fail(key, format!("must be a finite number > 0 (got {v})"));
+        }
+    }
+
+    /// Require a finite value `>= 0`.
+    pub fn non_negative(&mut self, key: &str, v: f64) {
+        if !(v.is_finite() && v >= 0.0) {
+            self.fail(key, format!("must be a finite number >= 0 (got {v})"));
+        }
+    }
+
+    /// Whether nothing has failed so far.
+    pub fn ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+
+    /// The problems, as a [`ConfigError::Invalid`] for `file`, or `Ok` if none.
+    pub fn finish(self, file: &Path) -> Result<(), ConfigError> {
+        if self.problems.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid {
+                file: file.to_path_buf(),
+                problems: self.problems,
+            })
+        }
+    }
+}
+
+impl RigParams {
+    /// Load and validate a rig file.
+    pub fn load(file: &Path) -> Result<RigParams, ConfigError> {
+        let rig: RigParams = load_toml(file)?;
+        rig.validate(file)?;
+        Ok(rig)
+    }
+
+    /// Parse and validate rig TOML text; `file` is used in error messages.
+    pub fn from_toml_str(text: &str, file: &Path) -> Result<RigParams, ConfigError> {
+        let rig: RigParams = parse_toml(text, file)?;
+        rig.validate(file)?;
+        Ok(rig)
+    }
+
+    /// Check every value; all problems are reported at once.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let mut c = Checker::default();
+        self.check(&mut c);
+        c.finish(file)
+    }
+
+    /// Add this rig's problems to `c` (for files that embed a rig).
+    pub fn check(&self, c: &mut Checker) {
+        let s = &self.strings;
+        c.positive("strings.radius_m", s.radius_m);
+        c.positive("strings.unloaded_length_m", s.unloaded_length_m);
+        c.positive("strings.stiffness_n", s.stiffness_n);
+        let l = &self.link;
+        c.positive("link.pulley_radius_m", l.pulley_radius_m);
+        c.positive("link.p0_m", l.p0_m);
+        c.positive("link.inertia_kg_m2", l.inertia_kg_m2);
+        if !(l.theta_max_deg.is_finite() && l.theta_max_deg > 0.0 && l.theta_max_deg < 90.0) {
+            c.fail(
+                "link.theta_max_deg",
+                format!("must be in (0, 90) degrees (got {})", l.theta_max_deg),
+            );
+        }
+        let m = &self.motor;
+        c.positive("motor.inertia_kg_m2", m.inertia_kg_m2);
+        c.non_negative("motor.viscous_friction_nms", m.viscous_friction_nms);
+        c.positive("motor.torque_max_nm", m.torque_max_nm);
+        c.non_negative("motor.theta_min_rad", m.theta_min_rad);
+        c.positive("motor.theta_max_rad", m.theta_max_rad);
+        if m.theta_max_rad <= m.theta_min_rad {
+            c.fail(
+                "motor.theta_max_rad",
+                format!(
+                    "must exceed motor.theta_min_rad ({} <= {})",
+                    m.theta_max_rad, m.theta_min_rad
+                ),
+            );
+        }
+        match self.damping {
+            JointDamping::None => {}
+            JointDamping::Constant { b_nms } => c.non_negative("damping.b_nms", b_nms),
+            JointDamping::Tension { b0_nms, per_newton_nms } => {
+                c.non_negative("damping.b0_nms", b0_nms);
+                c.non_negative("damping.per_newton_nms", per_newton_nms);
+            }
+        }
+        if !c.ok() {
+            return; // the geometric checks below assume positive values
+        }
+        if l.p0_m >= s.unloaded_length_m {
+            c.fail(
+                "link.p0_m",
+                format!(
+                    "p0 = {} m must be shorter than the unloaded string length {} m: the untwisted \
+                     transmission would already be stretched, and twisting could never set the tension",
+                    l.p0_m, s.unloaded_length_m
+                ),
+            );
+            return;
+        }
+        let travel = l.pulley_radius_m * l.theta_max();
+        if travel >= l.p0_m {
+            c.fail(
+                "link.pulley_radius_m",
+                format!(
+                    "r_j * theta_max = {travel:.4} m reaches p0 = {} m: a transmission length would \
+                     drop to zero inside the joint range",
+                    l.p0_m
+                ),
+            );
+            return;
+        }
+        let onset = s.taut_onset_angle(l.p0_m - travel);
+        if m.theta_max_rad <= onset {
+            c.fail(
+                "motor.theta_max_rad",
+                format!(
+                    "{} rad cannot make the strings taut at the joint limit (needs more than {onset:.1} rad)",
+                    m.theta_max_rad
+                ),
+            );
+        }
+    }
+
+    /// The static joint model of this rig.
+    pub fn joint(&self) -> JointModel {
+        JointModel {
+            strings: self.strings,
+            link: self.link,
+        }
+    }
+
+    /// The full dynamics of this rig, without end stops.
+    pub fn plant(&self) -> Plant {
+        Plant {
+            joint: self.joint(),
+            motor: self.motor,
+            damping: self.damping,
+            end_stops: None,
+        }
+    }
+
+    /// The full dynamics of this rig with the given end stops.
+    pub fn plant_with_stops(&self, stops: EndStops) -> Plant {
+        Plant {
+            end_stops: Some(stops),
+            ..self.plant()
+        }
+    }
+}
