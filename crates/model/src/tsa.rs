@@ -160,7 +160,7 @@ impl StringParams {
     /// `None` when no twist gives that force (force `<= 0`, or `p` too short for it, or the
     /// string is already stretched beyond that force untwisted).
     pub fn angle_for_force(&self, force: f64, p: f64) -> Option<f64> {
-        if !(force > 0.0) || !(p > 0.0) {
+        if force.is_nan() || force <= 0.0 || p.is_nan() || p <= 0.0 {
             return None;
         }
         let phi = force / self.two_k_over_l0();
@@ -181,7 +181,7 @@ impl StringParams {
     /// `F_L` rises strictly with `p` on the taut side (`S > 0`), so the answer is unique.
     /// `None` for a non-positive or non-finite force.
     pub fn length_for_force(&self, force: f64, theta: f64) -> Option<f64> {
-        if !(force > 0.0) || !force.is_finite() || !theta.is_finite() {
+        if !force.is_finite() || force <= 0.0 || !theta.is_finite() {
             return None;
         }
         let l0 = self.unloaded_length_m;
