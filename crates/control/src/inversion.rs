@@ -304,20 +304,59 @@ impl ExactInverter {
         }
         let mut hi = s.min(phi_at(lim.theta_max));
         // The static load torque rises with phi; cap it at the motor limit.
-        let torque = |phi: f64| st.torque(self.theta_of(s, phi), p);
-        if torque(hi) > lim.torque_max {
-            let (mut a, mut b) = (lo, hi);
-            for _ in 0..100 {
-                let m = 0.5 * (a + b);
-                if torque(m) > lim.torque_max {
-                    b = m;
-                } else {
-                    a = m;
-                }
-            }
-            hi = a;
+        if self.torque_of(s, hi).0 > lim.torque_max {
+            hi = self.phi_at_torque(s, lo, hi, lim.torque_max);
         }
         Side { s, lo, hi }
+    }
+
+    /// Static load torque `tau_L` (N m) at `s = p/L0` and force coordinate `phi`, and its
+    /// derivative in `phi`: `tau_L = (2K/L0) r^2 theta phi / s` with `theta(phi)` of eq. (5).
+    #[inline]
+    fn torque_of(&self, s: f64, phi: f64) -> (f64, f64) {
+        let st = &self.joint.strings;
+        let (l0, r) = (st.unloaded_length_m, st.radius_m);
+        let c = 2.0 * st.stiffness_n / l0 * r * r / s;
+        let lam = s / (s - phi);
+        let root = ((lam - s) * (lam + s)).max(0.0).sqrt();
+        let theta = l0 * root / r;
+        // dtheta/dphi = (L0/r) lambda lambda' / root, lambda' = s / (s - phi)^2.
+        let dlam = s / ((s - phi) * (s - phi));
+        let dtheta = if root > 0.0 {
+            l0 / r * lam * dlam / root
+        } else {
+            f64::INFINITY
+        };
+        (c * theta * phi, c * (dtheta * phi + theta))
+    }
+
+    /// The `phi` in `[lo, hi]` where the load torque reaches `tau_max` (safeguarded Newton;
+    /// the torque rises strictly with `phi`). Assumes `torque(hi) > tau_max`.
+    fn phi_at_torque(&self, s: f64, mut lo: f64, mut hi: f64, tau_max: f64) -> f64 {
+        if self.torque_of(s, lo).0 >= tau_max {
+            return lo;
+        }
+        let mut x = 0.5 * (lo + hi);
+        for _ in 0..100 {
+            let (t, dt) = self.torque_of(s, x);
+            let f = t - tau_max;
+            if f > 0.0 {
+                hi = x;
+            } else {
+                lo = x;
+            }
+            let nx = x - f / dt;
+            let next = if dt.is_finite() && dt > 0.0 && nx > lo && nx < hi {
+                nx
+            } else {
+                0.5 * (lo + hi)
+            };
+            if (next - x).abs() <= 1e-16 * x.abs().max(1e-300) || f.abs() <= 1e-14 * tau_max {
+                return x; // within 1e-14 relative of the limit
+            }
+            x = next;
+        }
+        lo
     }
 
     /// Motor angle (rad) giving force coordinate `phi` at `s = p/L0`.
