@@ -1,0 +1,81 @@
+//! Encode and decode of one sensor frame and one command frame.
+//!
+//! `cargo bench -p vsj-wire --bench codec -- --warm-up-time 1 --measurement-time 3`
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use vsj_wire::{
+    CommandFrame, Decoder, EnableFlags, Header, MAX_FRAME_LEN, SensorFrame, StatusFlags, encode_command, encode_sensor,
+};
+
+fn sensor() -> (Header, SensorFrame) {
+    (
+        Header::sensor(1000, 1_000_000),
+        SensorFrame {
+            encoder_a: 12_345,
+            encoder_b: -6_789,
+            force_a_raw: 2_048,
+            force_b_raw: 1_990,
+            joint_raw: 8_192,
+            status: StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED,
+            last_command_seq: 998,
+        },
+    )
+}
+
+fn command() -> (Header, CommandFrame) {
+    (
+        Header::command(999, 1_000_000),
+        CommandFrame {
+            answers_seq: 1000,
+            torque_a_raw: -150,
+            torque_b_raw: 420,
+            enable: EnableFlags::BOTH,
+        },
+    )
+}
+
+/// Decodes `bytes` (one whole frame) with a long-lived decoder, as vsj-io does.
+fn decode_one(decoder: &mut Decoder, bytes: &[u8]) -> usize {
+    let mut seen = 0u32;
+    decoder.push(bytes, |frame| seen = seen.wrapping_add(frame.header().seq));
+    black_box(seen) as usize
+}
+
+fn codec(c: &mut Criterion) {
+    let (sh, sb) = sensor();
+    let (ch, cb) = command();
+    let mut buf = [0u8; MAX_FRAME_LEN];
+
+    let mut group = c.benchmark_group("sensor");
+    let n = encode_sensor(&sh, &sb, &mut buf).expect("encodes");
+    let sensor_bytes = buf[..n].to_vec();
+    group.throughput(Throughput::Bytes(n as u64));
+    group.bench_function("encode", |b| {
+        b.iter(|| encode_sensor(black_box(&sh), black_box(&sb), black_box(&mut buf)))
+    });
+    let mut decoder = Decoder::new();
+    group.bench_function("decode", |b| {
+        b.iter(|| decode_one(&mut decoder, black_box(&sensor_bytes)))
+    });
+    assert_eq!(decoder.counters().rejected(), 0);
+    group.finish();
+
+    let mut group = c.benchmark_group("command");
+    let n = encode_command(&ch, &cb, &mut buf).expect("encodes");
+    let command_bytes = buf[..n].to_vec();
+    group.throughput(Throughput::Bytes(n as u64));
+    group.bench_function("encode", |b| {
+        b.iter(|| encode_command(black_box(&ch), black_box(&cb), black_box(&mut buf)))
+    });
+    let mut decoder = Decoder::new();
+    group.bench_function("decode", |b| {
+        b.iter(|| decode_one(&mut decoder, black_box(&command_bytes)))
+    });
+    assert_eq!(decoder.counters().rejected(), 0);
+    group.finish();
+}
+
+criterion_group!(benches, codec);
+criterion_main!(benches);
