@@ -26,6 +26,104 @@ pub struct RigParams {
     pub motor: MotorParams,
     /// The link damping model.
     pub damping: JointDamping,
+    /// Raw sensor and actuator units on the serial line, and their conversion to SI.
+    pub calibration: Calibration,
+    /// The serial line to the rig.
+    pub serial: SerialSettings,
+}
+
+/// Conversion between the raw integers on the wire and SI units.
+///
+/// SI value = (raw - zero) * scale. Torques go the other way: raw = round(torque / scale).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// Motor encoder counts per motor revolution (after quadrature decoding), both motors.
+    pub encoder_counts_per_rev: f64,
+    /// Encoder count of motor A at zero twist.
+    pub encoder_a_zero_counts: i32,
+    /// Encoder count of motor B at zero twist.
+    pub encoder_b_zero_counts: i32,
+    /// Force sensor scale, N per ADC count, both sensors.
+    pub force_newtons_per_count: f64,
+    /// Force sensor A reading at zero force, counts.
+    pub force_a_zero_counts: i32,
+    /// Force sensor B reading at zero force, counts.
+    pub force_b_zero_counts: i32,
+    /// Joint sensor scale, rad per count.
+    pub joint_rad_per_count: f64,
+    /// Joint sensor reading at theta_j = 0, counts.
+    pub joint_zero_counts: i32,
+    /// Motor torque command scale, N m per DAC count.
+    pub torque_nm_per_count: f64,
+}
+
+impl Calibration {
+    /// Motor angle (rad) from encoder counts of motor A (`b == false`) or B.
+    #[inline]
+    pub fn motor_angle(&self, counts: i32, b: bool) -> f64 {
+        let zero = if b { self.encoder_b_zero_counts } else { self.encoder_a_zero_counts };
+        (f64::from(counts) - f64::from(zero)) * std::f64::consts::TAU / self.encoder_counts_per_rev
+    }
+    /// Encoder counts for a motor angle (rad): the inverse of [`Calibration::motor_angle`].
+    #[inline]
+    pub fn motor_counts(&self, theta: f64, b: bool) -> i32 {
+        let zero = if b { self.encoder_b_zero_counts } else { self.encoder_a_zero_counts };
+        saturate_i32((theta * self.encoder_counts_per_rev / std::f64::consts::TAU).round() + f64::from(zero))
+    }
+    /// String force (N) from force sensor counts of side A (`b == false`) or B.
+    #[inline]
+    pub fn force(&self, counts: i32, b: bool) -> f64 {
+        let zero = if b { self.force_b_zero_counts } else { self.force_a_zero_counts };
+        (f64::from(counts) - f64::from(zero)) * self.force_newtons_per_count
+    }
+    /// Force sensor counts for a force (N): the inverse of [`Calibration::force`].
+    #[inline]
+    pub fn force_counts(&self, force: f64, b: bool) -> i32 {
+        let zero = if b { self.force_b_zero_counts } else { self.force_a_zero_counts };
+        saturate_i32((force / self.force_newtons_per_count).round() + f64::from(zero))
+    }
+    /// Joint angle (rad) from joint sensor counts.
+    #[inline]
+    pub fn joint_angle(&self, counts: i32) -> f64 {
+        (f64::from(counts) - f64::from(self.joint_zero_counts)) * self.joint_rad_per_count
+    }
+    /// Joint sensor counts for a joint angle (rad).
+    #[inline]
+    pub fn joint_counts(&self, theta_j: f64) -> i32 {
+        saturate_i32((theta_j / self.joint_rad_per_count).round() + f64::from(self.joint_zero_counts))
+    }
+    /// DAC counts for a motor torque (N m), saturating at the i32 range.
+    #[inline]
+    pub fn torque_counts(&self, torque: f64) -> i32 {
+        saturate_i32((torque / self.torque_nm_per_count).round())
+    }
+    /// Motor torque (N m) for DAC counts.
+    #[inline]
+    pub fn torque(&self, counts: i32) -> f64 {
+        f64::from(counts) * self.torque_nm_per_count
+    }
+}
+
+/// `v` as i32, saturating at the range (NaN gives 0).
+#[inline]
+fn saturate_i32(v: f64) -> i32 {
+    if v.is_nan() {
+        0
+    } else {
+        v.clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    }
+}
+
+/// Where the rig's serial line is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SerialSettings {
+    /// The device, e.g. `/dev/ttyUSB0`; `"sim"` means the pseudo-terminal that the rig
+    /// simulator of the same instance announces.
+    pub port: String,
+    /// Line rate, baud (8N1: 10 bits per byte on the line).
+    pub baud: u32,
 }
 
 /// One thing wrong with a rig file: where, and why.
@@ -228,6 +326,20 @@ impl RigParams {
                 c.non_negative("damping.b0_nms", b0_nms);
                 c.non_negative("damping.per_newton_nms", per_newton_nms);
             }
+        }
+        let cal = &self.calibration;
+        c.positive("calibration.encoder_counts_per_rev", cal.encoder_counts_per_rev);
+        c.positive("calibration.force_newtons_per_count", cal.force_newtons_per_count);
+        c.positive("calibration.joint_rad_per_count", cal.joint_rad_per_count);
+        c.positive("calibration.torque_nm_per_count", cal.torque_nm_per_count);
+        if cal.torque_nm_per_count > 0.0 && m.torque_max_nm / cal.torque_nm_per_count > f64::from(i32::MAX) {
+            c.fail("calibration.torque_nm_per_count", "too small: the torque limit would overflow the 32-bit DAC value");
+        }
+        if self.serial.port.trim().is_empty() {
+            c.fail("serial.port", "must name a device (e.g. /dev/ttyUSB0) or \"sim\"");
+        }
+        if self.serial.baud == 0 {
+            c.fail("serial.baud", "must be > 0");
         }
         if !c.ok() {
             return; // the geometric checks below assume positive values
