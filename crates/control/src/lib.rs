@@ -1,5 +1,5 @@
 //! Control algorithms of the variable-stiffness joint: the static inversion (exact, and
-//! the paper's polynomial method) and the feasible stiffness envelope.
+//! the paper's polynomial method), the feasible stiffness envelope, and the motor PID.
 //!
 //! Pure code: no I/O, no processes, no middleware.
 //!
@@ -19,9 +19,13 @@
 #![forbid(unsafe_code)]
 
 pub mod envelope;
+pub mod estimator;
 pub mod inversion;
+pub mod pid;
 pub mod poly;
 
 pub use envelope::{EnvelopePoint, envelope};
+pub use estimator::{LowPass, OnlineEstimate, OnlineStiffness, force_model_stiffness, position_model_stiffness};
 pub use inversion::{ExactInverter, InversionError, InversionLimits, JointTarget, MotorAngles, StiffnessRange};
+pub use pid::{Pid, PidGains, PidOutput};
 pub use poly::{FitError, InvSqrtPoly, PolyInversion, PolyInverter};

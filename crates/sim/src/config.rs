@@ -150,12 +150,21 @@ impl SimConfig {
         let mut c = Checker::default();
         let t = &self.timing;
         if t.physics_rate_hz < 10_000 {
-            c.fail("timing.physics_rate_hz", format!("must be at least 10000 Hz (got {})", t.physics_rate_hz));
+            c.fail(
+                "timing.physics_rate_hz",
+                format!("must be at least 10000 Hz (got {})", t.physics_rate_hz),
+            );
         }
-        if t.frame_rate_hz == 0 || t.frame_rate_hz > t.physics_rate_hz || t.physics_rate_hz % t.frame_rate_hz != 0 {
+        if t.frame_rate_hz == 0
+            || t.frame_rate_hz > t.physics_rate_hz
+            || !t.physics_rate_hz.is_multiple_of(t.frame_rate_hz)
+        {
             c.fail(
                 "timing.frame_rate_hz",
-                format!("must be > 0 and divide timing.physics_rate_hz = {} (got {})", t.physics_rate_hz, t.frame_rate_hz),
+                format!(
+                    "must be > 0 and divide timing.physics_rate_hz = {} (got {})",
+                    t.physics_rate_hz, t.frame_rate_hz
+                ),
             );
         }
         c.positive("encoder.counts_per_rev", self.encoder.counts_per_rev);
@@ -163,9 +172,15 @@ impl SimConfig {
         c.positive("force_sensor.newtons_per_count", f.newtons_per_count);
         c.non_negative("force_sensor.noise_std_n", f.noise_std_n);
         if f.full_scale_counts <= f.zero_counts || f.zero_counts < 0 {
-            c.fail("force_sensor.full_scale_counts", "must exceed force_sensor.zero_counts, which must be >= 0");
+            c.fail(
+                "force_sensor.full_scale_counts",
+                "must exceed force_sensor.zero_counts, which must be >= 0",
+            );
         }
-        for (k, v) in [("force_sensor.bias_a_n", f.bias_a_n), ("force_sensor.bias_b_n", f.bias_b_n)] {
+        for (k, v) in [
+            ("force_sensor.bias_a_n", f.bias_a_n),
+            ("force_sensor.bias_b_n", f.bias_b_n),
+        ] {
             if !v.is_finite() {
                 c.fail(k, "must be finite");
             }
@@ -189,7 +204,10 @@ impl SimConfig {
             }
         }
         if !(0.0..=1.0).contains(&self.faults.corrupt_probability) {
-            c.fail("faults.corrupt_probability", format!("must be in [0, 1] (got {})", self.faults.corrupt_probability));
+            c.fail(
+                "faults.corrupt_probability",
+                format!("must be in [0, 1] (got {})", self.faults.corrupt_probability),
+            );
         }
         c.finish(file)
     }

@@ -109,7 +109,11 @@ impl Firmware {
             self.torque_b = 0.0;
             self.last_command_seq = seq;
             // Re-arm only on an answer to a frame that showed DISARMED.
-            if !self.armed && self.disarm_seq.is_some_and(|d| vsj_wire::seq_at_or_after(cmd.answers_seq, d)) {
+            if !self.armed
+                && self
+                    .disarm_seq
+                    .is_some_and(|d| vsj_wire::seq_at_or_after(cmd.answers_seq, d))
+            {
                 self.armed = true;
                 self.watchdog_tripped = false;
             }

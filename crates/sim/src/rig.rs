@@ -115,7 +115,11 @@ impl Rig {
         while self.now_us + self.dt_us <= t_us {
             self.firmware.tick(self.now_us);
             let (ta, tb) = self.firmware.applied_torques();
-            let u = PlantInput { tau_a: ta, tau_b: tb, tau_e: self.tau_e };
+            let u = PlantInput {
+                tau_a: ta,
+                tau_b: tb,
+                tau_e: self.tau_e,
+            };
             self.state = self.plant.step_rk4(&self.state, &u, dt);
             self.now_us += self.dt_us;
         }
@@ -125,7 +129,8 @@ impl Rig {
     /// A command frame arrived now (its bytes fully received).
     pub fn receive_command(&mut self, header: &Header, cmd: &CommandFrame) {
         let k = self.torque_nm_per_count;
-        self.firmware.on_command(self.now_us, header.seq, cmd, |c| f64::from(c) * k);
+        self.firmware
+            .on_command(self.now_us, header.seq, cmd, |c| f64::from(c) * k);
     }
 
     /// The firmware's decoder rejected a frame.
@@ -141,7 +146,9 @@ impl Rig {
         let (pa, pb) = self.plant.joint.lengths(x.theta_j);
         let s = &self.plant.joint.strings;
         let (fa, fb) = (s.force(x.theta_a, pa), s.force(x.theta_b, pb));
-        let raw = self.sensors.read(&mut self.rng, x.theta_a, x.theta_b, fa, fb, x.theta_j);
+        let raw = self
+            .sensors
+            .read(&mut self.rng, x.theta_a, x.theta_b, fa, fb, x.theta_j);
         let mut status = self.firmware.status_for_frame(seq);
         status.set(vsj_wire::StatusFlags::END_STOP, x.theta_j.abs() >= self.end_stop_angle);
         let body = SensorFrame {

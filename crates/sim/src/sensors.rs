@@ -23,7 +23,11 @@ pub struct RawReadings {
 
 /// `v` rounded to i32, saturating (NaN gives 0).
 fn to_i32(v: f64) -> i32 {
-    if v.is_nan() { 0 } else { v.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32 }
+    if v.is_nan() {
+        0
+    } else {
+        v.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    }
 }
 
 /// Turns true physical values into raw readings.
@@ -45,7 +49,15 @@ impl Sensors {
 
     /// Read every sensor: motor angles `theta_a`, `theta_b` (rad), string forces
     /// `force_a`, `force_b` (N) and joint angle `theta_j` (rad).
-    pub fn read(&self, rng: &mut SmallRng, theta_a: f64, theta_b: f64, force_a: f64, force_b: f64, theta_j: f64) -> RawReadings {
+    pub fn read(
+        &self,
+        rng: &mut SmallRng,
+        theta_a: f64,
+        theta_b: f64,
+        force_a: f64,
+        force_b: f64,
+        theta_j: f64,
+    ) -> RawReadings {
         let c = &self.cfg;
         let enc = |th: f64| to_i32(th * c.encoder.counts_per_rev / std::f64::consts::TAU);
         let fs = &c.force_sensor;

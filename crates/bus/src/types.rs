@@ -1,0 +1,531 @@
+//! The sample types exchanged over the bus: plain `#[repr(C)]` data, fixed size.
+//!
+//! Layout rules:
+//! - every type carries its layout version in its iceoryx2 type name
+//!   (`vsj::SensorSampleV1`); iceoryx2 only compares type name, size and alignment, so
+//!   **any** change to a field (order, meaning, unit) must bump the version;
+//! - no implicit padding: spare bytes are explicit `reserved` fields, zero when sent;
+//! - units are SI: angles rad, angular velocities rad/s, torques N m, forces N,
+//!   stiffness N m/rad, damping N m s/rad; times are `u64` nanoseconds of
+//!   `CLOCK_MONOTONIC` ([`crate::monotonic_ns`]) unless a field says otherwise;
+//! - sizes are checked at compile time at the bottom of this file.
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+/// One sensor frame of the rig, converted to SI units by vsj-io. Published once per
+/// rig cycle on [`Topic::Sensors`](crate::Topic::Sensors); the active controller
+/// answers it with a [`TorqueCommand`] carrying the same `seq`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::SensorSampleV1")]
+pub struct SensorSample {
+    /// Frame sequence number assigned by the rig (increments by one per cycle; a gap
+    /// means lost frames).
+    pub seq: u64,
+    /// Rig clock at sampling, in microseconds since rig power-up (the rig's clock,
+    /// not CLOCK_MONOTONIC).
+    pub rig_time_us: u64,
+    /// Host `CLOCK_MONOTONIC` when vsj-io finished decoding the frame, ns.
+    pub host_rx_ns: u64,
+    /// Motor A angle, rad (string twist angle of actuator A).
+    pub theta_a: f64,
+    /// Motor B angle, rad.
+    pub theta_b: f64,
+    /// Motor A angular velocity, rad/s.
+    pub omega_a: f64,
+    /// Motor B angular velocity, rad/s.
+    pub omega_b: f64,
+    /// String force of actuator A, N (tension positive).
+    pub force_a: f64,
+    /// String force of actuator B, N (tension positive).
+    pub force_b: f64,
+    /// Joint angle, rad (0 = centred, positive towards actuator A).
+    pub theta_j: f64,
+    /// Joint angular velocity, rad/s.
+    pub omega_j: f64,
+    /// Rig status bits exactly as the firmware sent them (defined by `vsj-wire`).
+    pub rig_flags: u32,
+    /// vsj-io state bits when the sample was published: [`SensorSample::HOLD_ACTIVE`],
+    /// [`SensorSample::MOTORS_ENABLED`], [`SensorSample::CONTROLLER_LOST`],
+    /// [`SensorSample::TORQUE_CLAMPED`].
+    pub io_flags: u32,
+}
+
+impl SensorSample {
+    /// `io_flags`: vsj-io applied its hold law in the previous cycle.
+    pub const HOLD_ACTIVE: u32 = 1 << 0;
+    /// `io_flags`: vsj-io has the motors enabled.
+    pub const MOTORS_ENABLED: u32 = 1 << 1;
+    /// `io_flags`: the active controller missed its deadline in the previous cycle.
+    pub const CONTROLLER_LOST: u32 = 1 << 2;
+    /// `io_flags`: the previous command was clamped to the torque limits.
+    pub const TORQUE_CLAMPED: u32 = 1 << 3;
+
+    /// Whether all bits of `flag` are set in `io_flags`.
+    #[must_use]
+    pub fn has_io_flag(&self, flag: u32) -> bool {
+        self.io_flags & flag == flag
+    }
+}
+
+/// Motor torques requested by a controller for one cycle, on
+/// [`Topic::Torque`](crate::Topic::Torque). vsj-io only applies commands of the active
+/// controller id whose `seq` matches the current cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::TorqueCommandV1")]
+pub struct TorqueCommand {
+    /// The [`SensorSample::seq`] this command answers.
+    pub seq: u64,
+    /// Id of the controller instance that computed it (unique per started controller;
+    /// 0 is never a valid controller id).
+    pub controller_id: u64,
+    /// Motor A torque, N m.
+    pub torque_a: f64,
+    /// Motor B torque, N m.
+    pub torque_b: f64,
+    /// `CLOCK_MONOTONIC` when the controller published the command, ns.
+    pub sent_ns: u64,
+}
+
+/// Motor position/velocity references from the inverter, on
+/// [`Topic::Reference`](crate::Topic::Reference).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::MotorReferenceV1")]
+pub struct MotorReference {
+    /// The [`SensorSample::seq`] the reference was computed at (0 if computed
+    /// without a sensor sample, e.g. right after a new setpoint).
+    pub seq: u64,
+    /// `CLOCK_MONOTONIC` when the reference was published, ns.
+    pub stamp_ns: u64,
+    /// The [`JointSetpoint::id`] this reference realises.
+    pub setpoint_id: u64,
+    /// Motor A angle reference, rad.
+    pub theta_a_ref: f64,
+    /// Motor B angle reference, rad.
+    pub theta_b_ref: f64,
+    /// Motor A feed-forward velocity, rad/s.
+    pub omega_a_ref: f64,
+    /// Motor B feed-forward velocity, rad/s.
+    pub omega_b_ref: f64,
+}
+
+/// A requested joint state, on [`Topic::Setpoint`](crate::Topic::Setpoint).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::JointSetpointV1")]
+pub struct JointSetpoint {
+    /// Setpoint id chosen by the sender (must change for every new setpoint; the
+    /// inverter answers with a [`SetpointStatus`] carrying it).
+    pub id: u64,
+    /// Joint angle, rad.
+    pub theta_j: f64,
+    /// Joint stiffness, N m/rad.
+    pub stiffness: f64,
+    /// Expected external torque on the joint, N m (feed-forward for the inversion).
+    pub tau_e: f64,
+    /// `CLOCK_MONOTONIC` when the setpoint was sent, ns.
+    pub stamp_ns: u64,
+}
+
+/// The inverter's verdict on a [`JointSetpoint`], on
+/// [`Topic::SetpointStatus`](crate::Topic::SetpointStatus).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::SetpointStatusV1")]
+pub struct SetpointStatus {
+    /// The [`JointSetpoint::id`] this status answers.
+    pub setpoint_id: u64,
+    /// `CLOCK_MONOTONIC` when the status was published, ns.
+    pub stamp_ns: u64,
+    /// Smallest feasible stiffness at the requested angle (both strings taut), N m/rad.
+    pub feasible_min: f64,
+    /// Largest feasible stiffness at the requested angle (motor/torque limits), N m/rad.
+    pub feasible_max: f64,
+    /// Joint angle now being tracked (the previous one if rejected), rad.
+    pub active_theta_j: f64,
+    /// Stiffness now being tracked (the previous one if rejected), N m/rad.
+    pub active_stiffness: f64,
+    /// Why: [`SetpointStatus::OK`], [`SetpointStatus::OUT_OF_RANGE`],
+    /// [`SetpointStatus::BELOW_FLOOR`], [`SetpointStatus::ABOVE_CEILING`] or
+    /// [`SetpointStatus::INVALID`].
+    pub reason: u32,
+    /// 1 if the setpoint was accepted, 0 if rejected.
+    pub accepted: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 3],
+}
+
+impl SetpointStatus {
+    /// `reason`: accepted.
+    pub const OK: u32 = 0;
+    /// `reason`: joint angle outside the joint limits.
+    pub const OUT_OF_RANGE: u32 = 1;
+    /// `reason`: stiffness below the feasible minimum (a string would go slack).
+    pub const BELOW_FLOOR: u32 = 2;
+    /// `reason`: stiffness above the feasible maximum (motor angle or torque limits).
+    pub const ABOVE_CEILING: u32 = 3;
+    /// `reason`: not a number, infinite, or otherwise malformed.
+    pub const INVALID: u32 = 4;
+
+    /// Whether the setpoint was accepted.
+    #[must_use]
+    pub fn is_accepted(&self) -> bool {
+        self.accepted != 0
+    }
+
+    /// A short name for a `reason` code, for logs and the CLI.
+    #[must_use]
+    pub fn reason_name(reason: u32) -> &'static str {
+        match reason {
+            Self::OK => "ok",
+            Self::OUT_OF_RANGE => "out-of-range",
+            Self::BELOW_FLOOR => "below-floor",
+            Self::ABOVE_CEILING => "above-ceiling",
+            Self::INVALID => "invalid",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Joint stiffness estimates from vsj-estimator, on
+/// [`Topic::Stiffness`](crate::Topic::Stiffness).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::StiffnessEstimateV1")]
+pub struct StiffnessEstimate {
+    /// The [`SensorSample::seq`] of the newest sample used.
+    pub seq: u64,
+    /// `CLOCK_MONOTONIC` when the estimate was published, ns.
+    pub stamp_ns: u64,
+    /// Joint angle the estimate refers to, rad.
+    pub theta_j: f64,
+    /// Stiffness from the measured string forces and the model, N m/rad.
+    pub force_model: f64,
+    /// Stiffness from the motor positions and the model alone, N m/rad.
+    pub position_model: f64,
+    /// Online (identification) estimate, N m/rad.
+    pub online: f64,
+    /// Which estimates are valid: [`StiffnessEstimate::FORCE_MODEL_VALID`],
+    /// [`StiffnessEstimate::POSITION_MODEL_VALID`], [`StiffnessEstimate::ONLINE_VALID`].
+    pub valid: u32,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: u32,
+}
+
+impl StiffnessEstimate {
+    /// `valid`: `force_model` holds a value.
+    pub const FORCE_MODEL_VALID: u32 = 1 << 0;
+    /// `valid`: `position_model` holds a value.
+    pub const POSITION_MODEL_VALID: u32 = 1 << 1;
+    /// `valid`: `online` holds a value (enough excitation so far).
+    pub const ONLINE_VALID: u32 = 1 << 2;
+}
+
+/// vsj-io's counters and link state, published a few times per second on
+/// [`Topic::IoStatus`](crate::Topic::IoStatus). Counters are totals since vsj-io started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::IoStatusV1")]
+pub struct IoStatus {
+    /// `CLOCK_MONOTONIC` when the status was published, ns.
+    pub stamp_ns: u64,
+    /// Frames received and decoded correctly.
+    pub frames_ok: u64,
+    /// Frames dropped for a bad CRC.
+    pub crc_errors: u64,
+    /// Resynchronisations at a frame delimiter (garbage or truncation skipped).
+    pub resyncs: u64,
+    /// Frames dropped for other decode errors (unknown version, bad length, body).
+    pub decode_errors: u64,
+    /// Cycles in which the active controller's command came too late and the hold law
+    /// was applied instead.
+    pub deadline_misses: u64,
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Id of the controller whose commands are applied (0: none, hold law).
+    pub active_controller_id: u64,
+    /// Median time from publishing a sample to receiving its command, ns (recent window).
+    pub latency_p50_ns: u64,
+    /// 99th percentile of the same, ns.
+    pub latency_p99_ns: u64,
+    /// Measured sensor frame rate, Hz (recent window).
+    pub rate_hz: f64,
+    /// 1 while the hold law is applied, else 0.
+    pub hold_active: u8,
+    /// Serial link state: [`IoStatus::CLOSED`], [`IoStatus::CONNECTED`],
+    /// [`IoStatus::LOST`] or [`IoStatus::RECONNECTING`].
+    pub port_state: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 6],
+}
+
+impl IoStatus {
+    /// `port_state`: not opened yet, or closed on shutdown.
+    pub const CLOSED: u8 = 0;
+    /// `port_state`: frames arriving.
+    pub const CONNECTED: u8 = 1;
+    /// `port_state`: no valid frame for longer than the link timeout.
+    pub const LOST: u8 = 2;
+    /// `port_state`: reopening the port.
+    pub const RECONNECTING: u8 = 3;
+
+    /// A short name for a `port_state`, for logs and the CLI.
+    #[must_use]
+    pub fn port_state_name(state: u8) -> &'static str {
+        match state {
+            Self::CLOSED => "closed",
+            Self::CONNECTED => "connected",
+            Self::LOST => "lost",
+            Self::RECONNECTING => "reconnecting",
+            _ => "unknown",
+        }
+    }
+}
+
+/// The simulator's ground truth, for tests and the dashboard, on
+/// [`Topic::SimTruth`](crate::Topic::SimTruth). Never used for control.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::SimTruthV1")]
+pub struct SimTruth {
+    /// Frame sequence number of the sensor frame sent for this state.
+    pub seq: u64,
+    /// Simulated rig clock, µs.
+    pub rig_time_us: u64,
+    /// True joint angle, rad.
+    pub theta_j: f64,
+    /// True joint angular velocity, rad/s.
+    pub omega_j: f64,
+    /// True small-signal joint stiffness S_j, N m/rad.
+    pub stiffness: f64,
+    /// True joint damping b_j, N m s/rad.
+    pub damping: f64,
+    /// True motor A angle, rad.
+    pub theta_a: f64,
+    /// True motor B angle, rad.
+    pub theta_b: f64,
+    /// True motor A angular velocity, rad/s.
+    pub omega_a: f64,
+    /// True motor B angular velocity, rad/s.
+    pub omega_b: f64,
+    /// Torque applied to motor A (after firmware limits), N m.
+    pub torque_a: f64,
+    /// Torque applied to motor B, N m.
+    pub torque_b: f64,
+    /// External torque acting on the joint, N m.
+    pub tau_e: f64,
+    /// [`SimTruth::MOTOR_A_ENABLED`] | [`SimTruth::MOTOR_B_ENABLED`].
+    pub motors_enabled: u8,
+    /// 1 if the firmware watchdog has tripped (motors off until re-enabled), else 0.
+    pub watchdog_tripped: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 6],
+}
+
+impl SimTruth {
+    /// `motors_enabled`: motor A is powered.
+    pub const MOTOR_A_ENABLED: u8 = 1 << 0;
+    /// `motors_enabled`: motor B is powered.
+    pub const MOTOR_B_ENABLED: u8 = 1 << 1;
+}
+
+/// Liveness and state of one process, published periodically by every process on
+/// [`Topic::Health`](crate::Topic::Health).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::HealthV1")]
+pub struct Health {
+    /// Process name, UTF-8, NUL-padded; use [`Health::name_str`] / [`Health::set_name`].
+    pub name: [u8; 32],
+    /// Operating-system process id.
+    pub pid: u32,
+    /// [`Health::STARTING`], [`Health::RUNNING`], [`Health::STANDBY`],
+    /// [`Health::ACTIVE`], [`Health::STOPPING`] or [`Health::FAULT`].
+    pub state: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 3],
+    /// Work cycles done since start (control cycles, frames, redraws).
+    pub cycles: u64,
+    /// `CLOCK_MONOTONIC` when published, ns.
+    pub stamp_ns: u64,
+    /// The controller id if this process is a controller, else 0.
+    pub controller_id: u64,
+}
+
+impl Health {
+    /// `state`: initialising.
+    pub const STARTING: u8 = 0;
+    /// `state`: doing its job (non-controllers).
+    pub const RUNNING: u8 = 1;
+    /// `state`: a controller computing commands that vsj-io does not apply yet.
+    pub const STANDBY: u8 = 2;
+    /// `state`: the controller whose commands vsj-io applies.
+    pub const ACTIVE: u8 = 3;
+    /// `state`: shutting down.
+    pub const STOPPING: u8 = 4;
+    /// `state`: stopped working because of an error.
+    pub const FAULT: u8 = 5;
+
+    /// A health sample for `name` (truncated to 32 bytes at a character boundary)
+    /// with the calling process's pid and the current time.
+    #[must_use]
+    pub fn new(name: &str, state: u8) -> Self {
+        let mut health = Self {
+            pid: std::process::id(),
+            state,
+            stamp_ns: crate::monotonic_ns(),
+            ..Self::default()
+        };
+        health.set_name(name);
+        health
+    }
+
+    /// Stores `name`, truncated to at most 32 bytes at a character boundary.
+    pub fn set_name(&mut self, name: &str) {
+        let mut end = name.len().min(self.name.len());
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.name = [0; 32];
+        self.name[..end].copy_from_slice(&name.as_bytes()[..end]);
+    }
+
+    /// The name up to the first NUL; if the bytes are not valid UTF-8 (a foreign
+    /// writer), the valid prefix.
+    #[must_use]
+    pub fn name_str(&self) -> &str {
+        let len = self.name.iter().position(|&b| b == 0).unwrap_or(self.name.len());
+        let bytes = &self.name[..len];
+        match std::str::from_utf8(bytes) {
+            Ok(s) => s,
+            Err(e) => std::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or_default(),
+        }
+    }
+
+    /// A short name for a `state`, for logs and the CLI.
+    #[must_use]
+    pub fn state_name(state: u8) -> &'static str {
+        match state {
+            Self::STARTING => "starting",
+            Self::RUNNING => "running",
+            Self::STANDBY => "standby",
+            Self::ACTIVE => "active",
+            Self::STOPPING => "stopping",
+            Self::FAULT => "fault",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Request from the launcher to vsj-io: make `controller_id` the active controller
+/// from cycle `from_seq` on (make-before-break swap). Sent with
+/// [`ActivateClient`](crate::ActivateClient).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ActivateRequestV1")]
+pub struct ActivateRequest {
+    /// The controller to activate (non-zero).
+    pub controller_id: u64,
+    /// First [`SensorSample::seq`] whose command should come from the new controller;
+    /// 0 means "the next cycle".
+    pub from_seq: u64,
+}
+
+/// vsj-io's answer to an [`ActivateRequest`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ActivateResponseV1")]
+pub struct ActivateResponse {
+    /// The controller active after handling the request (the old one if rejected).
+    pub active_controller_id: u64,
+    /// The first cycle whose command came (or will come) from `active_controller_id`.
+    pub switched_at_seq: u64,
+    /// [`ActivateResponse::OK`], [`ActivateResponse::NOT_READY`],
+    /// [`ActivateResponse::INVALID_ID`] or [`ActivateResponse::BUSY`].
+    pub reason: u32,
+    /// 1 if the switch was accepted, 0 if rejected.
+    pub accepted: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 3],
+}
+
+impl ActivateResponse {
+    /// `reason`: switched (or scheduled to switch at `switched_at_seq`).
+    pub const OK: u32 = 0;
+    /// `reason`: no recent command from that controller id seen yet; it is not
+    /// computing, so switching to it would miss cycles.
+    pub const NOT_READY: u32 = 1;
+    /// `reason`: id 0 or otherwise unusable.
+    pub const INVALID_ID: u32 = 2;
+    /// `reason`: another switch is pending.
+    pub const BUSY: u32 = 3;
+
+    /// Whether the switch was accepted.
+    #[must_use]
+    pub fn is_accepted(&self) -> bool {
+        self.accepted != 0
+    }
+}
+
+// Layout guards: if one of these fails, a field was added, removed or resized.
+// Bump the version in that type's `type_name` and update the size here.
+const _: () = {
+    use core::mem::size_of;
+    assert!(size_of::<SensorSample>() == 96);
+    assert!(size_of::<TorqueCommand>() == 40);
+    assert!(size_of::<MotorReference>() == 56);
+    assert!(size_of::<JointSetpoint>() == 40);
+    assert!(size_of::<SetpointStatus>() == 56);
+    assert!(size_of::<StiffnessEstimate>() == 56);
+    assert!(size_of::<IoStatus>() == 96);
+    assert!(size_of::<SimTruth>() == 112);
+    assert!(size_of::<Health>() == 64);
+    assert!(size_of::<ActivateRequest>() == 16);
+    assert!(size_of::<ActivateResponse>() == 24);
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn health_name_round_trips_and_truncates_at_char_boundary() {
+        let h = Health::new("vsj-pid", Health::STANDBY);
+        assert_eq!(h.name_str(), "vsj-pid");
+        assert_eq!(h.pid, std::process::id());
+
+        let mut h = Health::default();
+        // 31 ASCII bytes then a 2-byte character: must not be split.
+        let long = format!("{}é", "a".repeat(31));
+        h.set_name(&long);
+        assert_eq!(h.name_str(), "a".repeat(31));
+
+        h.set_name(&"b".repeat(40));
+        assert_eq!(h.name_str().len(), 32);
+    }
+
+    #[test]
+    fn health_name_with_invalid_utf8_gives_valid_prefix() {
+        let mut h = Health::default();
+        h.name[..4].copy_from_slice(&[b'o', b'k', 0xff, b'x']);
+        assert_eq!(h.name_str(), "ok");
+    }
+
+    #[test]
+    fn type_names_carry_a_layout_version() {
+        #[allow(unsafe_code)]
+        // SAFETY: `type_name` is an unsafe fn of the ZeroCopySend trait only because
+        // implementing it wrongly is unsafe; calling it just returns a &'static str.
+        let name = unsafe { <SensorSample as ZeroCopySend>::type_name() };
+        assert_eq!(name, "vsj::SensorSampleV1");
+    }
+}

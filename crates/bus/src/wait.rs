@@ -1,0 +1,222 @@
+//! Sleeping until a sample arrives: a [`WaitSet`] over the topics' event listeners.
+
+use core::ops::ControlFlow;
+use core::time::Duration;
+use std::time::Instant;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+
+use crate::bus::{Subscriber, Svc, request_shutdown, shutdown_requested};
+use crate::error::{WaitError, src};
+use crate::topic::{Message, Topic};
+
+/// Why a wait returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitOutcome {
+    /// A publisher on a watched topic notified: drain the subscriber(s). (It may be a
+    /// sample already drained, so finding nothing is possible and harmless.)
+    Notified,
+    /// The timeout passed without a notification.
+    Timeout,
+    /// SIGINT or SIGTERM arrived (or [`request_shutdown`](crate::request_shutdown) was
+    /// called): end the loop and shut down. Every later wait returns this at once.
+    Interrupted,
+}
+
+/// Puts the process to sleep until a publisher on one of the watched topics calls
+/// [`Publisher::publish_and_notify`](crate::Publisher::publish_and_notify), a timeout
+/// passes, or a shutdown is requested.
+///
+/// Use: wait, and on [`WaitOutcome::Notified`] drain the subscriber
+/// ([`Subscriber::latest`] or [`Subscriber::drain`]). Pending notifications are
+/// consumed inside `wait` *before* it returns, so a sample that arrives while the
+/// caller drains leaves a fresh notification behind: no wake-up is lost.
+///
+/// Samples that were queued before the waiter existed (including history handed to a
+/// late subscriber) did not notify it: drain the subscriber once before the first
+/// wait.
+///
+/// In a multi-threaded process a signal may be delivered to another thread; the
+/// waiter then notices it at its next wake-up or timeout. Use a finite timeout
+/// (100 ms to 1 s) so shutdown stays prompt.
+///
+/// Each watched topic gets its own listener, which takes one of the topic's
+/// [`Qos::max_listeners`](crate::Qos::max_listeners) slots.
+#[derive(Debug)]
+pub struct Waiter {
+    // Listeners before the wait set is irrelevant for drop (no guard outlives a
+    // call), but keep the wait set last anyway.
+    listeners: Vec<(Topic, Listener<Svc>)>,
+    waitset: WaitSet<Svc>,
+}
+
+impl Waiter {
+    /// A waiter watching nothing yet; add topics with [`Waiter::watch`].
+    ///
+    /// # Errors
+    /// [`WaitError::Create`] if the wait set (epoll) cannot be created.
+    pub fn new() -> Result<Self, WaitError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<Svc>()
+            .map_err(|e| WaitError::Create { source: src(e) })?;
+        Ok(Self {
+            listeners: Vec::new(),
+            waitset,
+        })
+    }
+
+    /// Also wake when `subscriber`'s topic is notified.
+    ///
+    /// # Errors
+    /// [`WaitError::Port`] if the topic has no free listener slot.
+    pub fn watch<T: Message>(&mut self, subscriber: &Subscriber<T>) -> Result<(), WaitError> {
+        let listener = subscriber.listener()?;
+        self.listeners.push((T::TOPIC, listener));
+        Ok(())
+    }
+
+    /// The watched topics.
+    #[must_use]
+    pub fn topics(&self) -> Vec<Topic> {
+        self.listeners.iter().map(|(t, _)| *t).collect()
+    }
+
+    /// Waits at most `timeout` (`Duration::MAX`: forever) for a notification.
+    ///
+    /// Attaches the listeners to the wait set for this one call (two `epoll_ctl` per
+    /// listener, about a microsecond each); [`Waiter::run`] attaches once for a whole
+    /// loop.
+    ///
+    /// # Errors
+    /// [`WaitError::Empty`] if nothing is watched, [`WaitError`] if epoll or a
+    /// listener fails.
+    pub fn wait(&self, timeout: Duration) -> Result<WaitOutcome, WaitError> {
+        if shutdown_requested() {
+            return Ok(WaitOutcome::Interrupted);
+        }
+        let guards = self.attach()?;
+        self.wait_attached(&guards, timeout)
+    }
+
+    /// Runs an event loop: waits (at most `timeout` each time) and calls `f` with each
+    /// outcome until `f` returns [`ControlFlow::Break`]. After `f` has been called with
+    /// [`WaitOutcome::Interrupted`] the loop ends whatever `f` returns.
+    ///
+    /// ```no_run
+    /// # use core::ops::ControlFlow;
+    /// # use core::time::Duration;
+    /// # use vsj_bus::*;
+    /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+    /// # let bus = Bus::open(&Instance::new("doc")?, "doc")?;
+    /// let sensors = bus.subscriber::<SensorSample>()?;
+    /// let waiter = sensors.waiter()?;
+    /// waiter.run(Duration::from_millis(100), |outcome| {
+    ///     if outcome == WaitOutcome::Notified {
+    ///         if let Ok(Some(sample)) = sensors.latest() {
+    ///             println!("{}", sample.seq);
+    ///         }
+    ///     }
+    ///     ControlFlow::Continue(())
+    /// })?;
+    /// # Ok(())
+    /// # }
+    /// ```
+    ///
+    /// # Errors
+    /// As [`Waiter::wait`].
+    pub fn run<F>(&self, timeout: Duration, mut f: F) -> Result<(), WaitError>
+    where
+        F: FnMut(WaitOutcome) -> ControlFlow<()>,
+    {
+        let guards = self.attach()?;
+        loop {
+            let outcome = if shutdown_requested() {
+                WaitOutcome::Interrupted
+            } else {
+                self.wait_attached(&guards, timeout)?
+            };
+            if f(outcome).is_break() || outcome == WaitOutcome::Interrupted {
+                return Ok(());
+            }
+        }
+    }
+
+    fn attach(&self) -> Result<Vec<WaitSetGuard<'_, '_, Svc>>, WaitError> {
+        if self.listeners.is_empty() {
+            return Err(WaitError::Empty);
+        }
+        self.listeners
+            .iter()
+            .map(|(topic, listener)| {
+                self.waitset
+                    .attach_notification(listener)
+                    .map_err(|e| WaitError::Attach {
+                        topic: *topic,
+                        source: src(e),
+                    })
+            })
+            .collect()
+    }
+
+    fn wait_attached(&self, guards: &[WaitSetGuard<'_, '_, Svc>], timeout: Duration) -> Result<WaitOutcome, WaitError> {
+        let deadline = Instant::now().checked_add(timeout);
+        loop {
+            if shutdown_requested() {
+                return Ok(WaitOutcome::Interrupted);
+            }
+            let remaining = match deadline {
+                Some(d) => d.saturating_duration_since(Instant::now()),
+                None => Duration::MAX,
+            };
+            let mut notified = false;
+            let mut listener_error = None;
+            let result = self.waitset.wait_and_process_once_with_timeout(
+                |id| {
+                    for (guard, (topic, listener)) in guards.iter().zip(&self.listeners) {
+                        if id.has_event_from(guard) {
+                            notified = true;
+                            // Consume the notifications now, before the caller drains
+                            // the subscriber (see the type's doc).
+                            if let Err(e) = listener.try_wait(|_| {}) {
+                                listener_error = Some(WaitError::Listener {
+                                    topic: *topic,
+                                    source: src(e),
+                                });
+                            }
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                remaining,
+            );
+            if let Some(e) = listener_error {
+                return Err(e);
+            }
+            match result {
+                Err(e) => return Err(WaitError::Wait { source: src(e) }),
+                Ok(WaitSetRunResult::TerminationRequest) => {
+                    request_shutdown();
+                    return Ok(WaitOutcome::Interrupted);
+                }
+                // epoll was interrupted by some signal. If it was SIGINT/SIGTERM the
+                // next call reports TerminationRequest at once (it checks first);
+                // otherwise (SIGCONT, SIGUSR1, ...) it simply goes on waiting.
+                Ok(WaitSetRunResult::Interrupt) => continue,
+                Ok(WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled) => {
+                    if notified {
+                        return Ok(WaitOutcome::Notified);
+                    }
+                    if remaining.is_zero() {
+                        return Ok(WaitOutcome::Timeout);
+                    }
+                }
+            }
+            // Woken without a notification of ours before the deadline: wait on.
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                return Ok(WaitOutcome::Timeout);
+            }
+        }
+    }
+}

@@ -1,0 +1,265 @@
+//! A motor position PID loop with an explicit `dt`, after the paper's motor-side control.
+//!
+//! - **Derivative on the measurement** (plus the reference's own velocity as feed-forward),
+//!   so a step in the reference does not kick the output.
+//! - **Anti-windup by clamping**: the integrator only moves in a direction that does not
+//!   push a saturated output further into saturation, and its own contribution is bounded.
+//! - **Torque feed-forward**: the static load torque at the reference, from the model, so
+//!   the integrator only has to absorb model error.
+//! - **Bumpless start**: [`Pid::initialize`] sets the integrator so the first output equals
+//!   the torque already applied (a swapped-in controller takes over without a step).
+//!
+//! Each term's contribution is returned so a dashboard can show P, I, D and feed-forward.
+
+use serde::{Deserialize, Serialize};
+
+/// Gains and limits of one motor position loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidGains {
+    /// Proportional gain, N m/rad.
+    pub kp: f64,
+    /// Integral gain, N m/(rad s).
+    pub ki: f64,
+    /// Derivative gain, N m s/rad.
+    pub kd: f64,
+    /// Cut-off of the first-order filter on the measured velocity, Hz (0: no filter,
+    /// the plain backward difference).
+    pub derivative_filter_hz: f64,
+    /// Output torque limit `|tau| <= torque_limit`, N m.
+    pub torque_limit: f64,
+    /// Limit on the integrator's own contribution, N m.
+    pub integral_limit: f64,
+}
+
+impl PidGains {
+    /// Problems with these gains, as `(field, reason)`.
+    pub fn problems(&self) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        for (k, v) in [
+            ("kp", self.kp),
+            ("ki", self.ki),
+            ("kd", self.kd),
+            ("derivative_filter_hz", self.derivative_filter_hz),
+            ("integral_limit", self.integral_limit),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                out.push((k, format!("must be a finite number >= 0 (got {v})")));
+            }
+        }
+        if !(self.torque_limit.is_finite() && self.torque_limit > 0.0) {
+            out.push((
+                "torque_limit",
+                format!("must be a finite number > 0 (got {})", self.torque_limit),
+            ));
+        }
+        out
+    }
+}
+
+/// One update's output, term by term (N m).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct PidOutput {
+    /// Proportional term, N m.
+    pub p: f64,
+    /// Integral term, N m.
+    pub i: f64,
+    /// Derivative term `kd (omega_ref - omega_measured)`, N m.
+    pub d: f64,
+    /// Feed-forward torque, N m.
+    pub ff: f64,
+    /// The commanded torque after the limit, N m.
+    pub torque: f64,
+    /// Whether the output hit the torque limit.
+    pub saturated: bool,
+}
+
+/// One motor position loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pid {
+    gains: PidGains,
+    integral: f64,
+    velocity: f64,
+    last_measurement: Option<f64>,
+}
+
+impl Pid {
+    /// A loop with zero state.
+    pub fn new(gains: PidGains) -> Pid {
+        Pid {
+            gains,
+            integral: 0.0,
+            velocity: 0.0,
+            last_measurement: None,
+        }
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &PidGains {
+        &self.gains
+    }
+
+    /// Replace the gains, keeping the state (the integrator is re-clamped).
+    pub fn set_gains(&mut self, gains: PidGains) {
+        self.gains = gains;
+        self.integral = self.integral.clamp(-gains.integral_limit, gains.integral_limit);
+    }
+
+    /// The measured velocity the derivative uses, rad/s.
+    pub fn velocity(&self) -> f64 {
+        self.velocity
+    }
+
+    /// Bumpless start: take `measurement` (rad) and `velocity` (rad/s) as the current state
+    /// and set the integrator so that an update with this reference (rad), reference
+    /// velocity (rad/s) and feed-forward (N m) outputs `applied_torque` (N m).
+    pub fn initialize(
+        &mut self,
+        reference: f64,
+        reference_velocity: f64,
+        feed_forward: f64,
+        measurement: f64,
+        velocity: f64,
+        applied_torque: f64,
+    ) {
+        self.last_measurement = Some(measurement);
+        self.velocity = velocity;
+        let g = &self.gains;
+        let rest = g.kp * (reference - measurement) + g.kd * (reference_velocity - velocity) + feed_forward;
+        self.integral = (applied_torque - rest).clamp(-g.integral_limit, g.integral_limit);
+    }
+
+    /// One update: reference angle (rad) and velocity (rad/s), feed-forward torque (N m),
+    /// measured angle (rad), time since the last update `dt` (s).
+    pub fn update(
+        &mut self,
+        reference: f64,
+        reference_velocity: f64,
+        feed_forward: f64,
+        measurement: f64,
+        dt: f64,
+    ) -> PidOutput {
+        let g = self.gains;
+        if !(dt.is_finite() && dt > 0.0) || !measurement.is_finite() || !reference.is_finite() {
+            // Nothing sensible to compute: hold the last integrator output, no P or D.
+            let torque = (self.integral + feed_forward).clamp(-g.torque_limit, g.torque_limit);
+            return PidOutput {
+                i: self.integral,
+                ff: feed_forward,
+                torque,
+                saturated: false,
+                ..PidOutput::default()
+            };
+        }
+        let raw_velocity = self.last_measurement.map_or(0.0, |m| (measurement - m) / dt);
+        self.last_measurement = Some(measurement);
+        self.velocity = if g.derivative_filter_hz > 0.0 {
+            let a = (-std::f64::consts::TAU * g.derivative_filter_hz * dt).exp();
+            a * self.velocity + (1.0 - a) * raw_velocity
+        } else {
+            raw_velocity
+        };
+        let ref_velocity = if reference_velocity.is_finite() {
+            reference_velocity
+        } else {
+            0.0
+        };
+        let ff = if feed_forward.is_finite() { feed_forward } else { 0.0 };
+        let error = reference - measurement;
+        let p = g.kp * error;
+        let d = g.kd * (ref_velocity - self.velocity);
+        // Integrate, then undo the step if it deepens saturation (clamping anti-windup).
+        let candidate = (self.integral + g.ki * error * dt).clamp(-g.integral_limit, g.integral_limit);
+        let unsat_with = p + candidate + d + ff;
+        let winds_up = unsat_with.abs() > g.torque_limit && (candidate - self.integral).signum() == unsat_with.signum();
+        if !winds_up {
+            self.integral = candidate;
+        }
+        let unsat = p + self.integral + d + ff;
+        let torque = unsat.clamp(-g.torque_limit, g.torque_limit);
+        PidOutput {
+            p,
+            i: self.integral,
+            d,
+            ff,
+            torque,
+            saturated: torque != unsat,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gains() -> PidGains {
+        PidGains {
+            kp: 3.2,
+            ki: 20.0,
+            kd: 8e-3,
+            derivative_filter_hz: 0.0,
+            torque_limit: 1.0,
+            integral_limit: 0.8,
+        }
+    }
+
+    /// A motor `J theta'' = tau - load`, stepped at 1 kHz with 10 sub-steps.
+    fn simulate(pid: &mut Pid, reference: f64, load: f64, steps: usize) -> (f64, f64) {
+        let (j, mut th, mut w) = (1e-5, 0.0f64, 0.0f64);
+        let mut max_torque = 0.0f64;
+        for _ in 0..steps {
+            let out = pid.update(reference, 0.0, 0.0, th, 1e-3);
+            max_torque = max_torque.max(out.torque.abs());
+            for _ in 0..10 {
+                w += (out.torque - load) / j * 1e-4;
+                th += w * 1e-4;
+            }
+        }
+        (th, max_torque)
+    }
+
+    #[test]
+    fn integral_removes_steady_state_error_under_load() {
+        let mut pid = Pid::new(gains());
+        let (th, _) = simulate(&mut pid, 1.0, 0.3, 3000);
+        assert!((th - 1.0).abs() < 1e-4, "theta {th}");
+        assert!((pid.update(1.0, 0.0, 0.0, th, 1e-3).i - 0.3).abs() < 0.01);
+    }
+
+    #[test]
+    fn saturated_output_does_not_wind_up() {
+        let mut pid = Pid::new(gains());
+        // A far target: the output saturates; the integrator must not run to its limit.
+        for _ in 0..500 {
+            let out = pid.update(100.0, 0.0, 0.0, 0.0, 1e-3);
+            assert!(out.torque <= 1.0 && out.saturated);
+        }
+        assert_eq!(pid.update(100.0, 0.0, 0.0, 0.0, 1e-3).i, 0.0);
+    }
+
+    #[test]
+    fn reference_steps_do_not_kick_the_derivative() {
+        let mut pid = Pid::new(gains());
+        pid.update(0.0, 0.0, 0.0, 0.0, 1e-3);
+        let out = pid.update(0.1, 0.0, 0.0, 0.0, 1e-3);
+        assert_eq!(out.d, 0.0, "derivative acts on the measurement only");
+        assert!((out.p - 0.32).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bumpless_initialisation_outputs_the_applied_torque() {
+        let mut pid = Pid::new(gains());
+        pid.initialize(10.0, 0.0, 0.05, 10.01, 0.0, 0.2);
+        let out = pid.update(10.0, 0.0, 0.05, 10.01, 1e-3);
+        assert!((out.torque - 0.2).abs() < 1e-3, "first torque {}", out.torque);
+    }
+
+    #[test]
+    fn bad_dt_or_nan_measurement_holds_without_panic() {
+        let mut pid = Pid::new(gains());
+        let out = pid.update(1.0, 0.0, 0.1, f64::NAN, 1e-3);
+        assert!(out.torque.is_finite());
+        let out = pid.update(1.0, 0.0, 0.1, 0.0, 0.0);
+        assert!(out.torque.is_finite());
+    }
+}
