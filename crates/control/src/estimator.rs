@@ -139,9 +139,9 @@ impl OnlineStiffness {
             let err = tau_net - (self.theta[0] * phi[0] + self.theta[1] * phi[1]);
             self.theta[0] += gain[0] * err;
             self.theta[1] += gain[1] * err;
-            for r in 0..2 {
-                for c in 0..2 {
-                    self.p[r][c] = (self.p[r][c] - gain[r] * pphi[c]) / self.lambda;
+            for (row, g) in self.p.iter_mut().zip(gain) {
+                for (cell, pc) in row.iter_mut().zip(pphi) {
+                    *cell = (*cell - g * pc) / self.lambda;
                 }
             }
             // Keep P symmetric and bounded (covariance wind-up while the joint is still).

@@ -140,7 +140,7 @@ impl Pid {
         dt: f64,
     ) -> PidOutput {
         let g = self.gains;
-        if !(dt.is_finite() && dt > 0.0) || !measurement.is_finite() || !reference.is_finite() {
+        if !(dt.is_finite() && dt > 0.0 && measurement.is_finite() && reference.is_finite()) {
             // Nothing sensible to compute: hold the last integrator output, no P or D.
             let torque = (self.integral + feed_forward).clamp(-g.torque_limit, g.torque_limit);
             return PidOutput {
