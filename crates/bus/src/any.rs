@@ -6,8 +6,8 @@ use crate::bus::{Bus, Subscriber};
 use crate::error::{PortError, ReceiveError, WaitError};
 use crate::topic::Topic;
 use crate::types::{
-    Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth, StiffnessEstimate,
-    TorqueCommand,
+    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth,
+    StiffnessEstimate, TorqueCommand,
 };
 use crate::wait::Waiter;
 
@@ -106,4 +106,5 @@ any_topic! {
     IoStatus(IoStatus),
     SimTruth(SimTruth),
     Health(Health),
+    ExternalTorque(ExternalTorque),
 }

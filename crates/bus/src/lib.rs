@@ -89,10 +89,10 @@ pub use rpc::{ActivateClient, ActivateServer, IncomingActivation};
 pub use time::monotonic_ns;
 pub use topic::{
     ACTIVATE_QOS, ACTIVATE_SERVICE_NAME, DEFAULT_INSTANCE, INSTANCE_ENV, Instance, MAX_NODES, Message, Qos, ROOT_BASE,
-    RpcQos, SERVICE_NAME_ROOT, STATE_BUFFER, STREAM_BUFFER, Topic,
+    RUNTIME_BASE, RpcQos, SERVICE_NAME_ROOT, STATE_BUFFER, STREAM_BUFFER, Topic,
 };
 pub use types::{
-    ActivateRequest, ActivateResponse, Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate, TorqueCommand,
+    ActivateRequest, ActivateResponse, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, SensorSample,
+    SetpointStatus, SimTruth, StiffnessEstimate, TorqueCommand,
 };
 pub use wait::{WaitOutcome, Waiter};

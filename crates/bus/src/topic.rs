@@ -8,8 +8,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::error::{InstanceError, ParseTopicError};
 use crate::types::{
-    Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth, StiffnessEstimate,
-    TorqueCommand,
+    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth,
+    StiffnessEstimate, TorqueCommand,
 };
 
 /// A publish-subscribe topic of the vsj process set. Each topic has exactly one
@@ -35,11 +35,13 @@ pub enum Topic {
     SimTruth,
     /// [`Health`], every process -> launcher, dash.
     Health,
+    /// [`ExternalTorque`], experiments -> vsj-rig-sim.
+    ExternalTorque,
 }
 
 impl Topic {
     /// Every topic, in a stable order.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Sensors,
         Topic::Torque,
         Topic::Reference,
@@ -49,6 +51,7 @@ impl Topic {
         Topic::IoStatus,
         Topic::SimTruth,
         Topic::Health,
+        Topic::ExternalTorque,
     ];
 
     /// The short name used on the command line (`vsj echo sensors`) and in the
@@ -65,6 +68,7 @@ impl Topic {
             Topic::IoStatus => "io-status",
             Topic::SimTruth => "sim-truth",
             Topic::Health => "health",
+            Topic::ExternalTorque => "external-torque",
         }
     }
 
@@ -98,7 +102,7 @@ impl Topic {
                 max_publishers: 8,
                 ..Qos::STATE
             },
-            Topic::SetpointStatus | Topic::IoStatus => Qos {
+            Topic::SetpointStatus | Topic::IoStatus | Topic::ExternalTorque => Qos {
                 max_publishers: 4,
                 ..Qos::STATE
             },
@@ -264,6 +268,7 @@ message! {
     IoStatus => IoStatus,
     SimTruth => SimTruth,
     Health => Health,
+    ExternalTorque => ExternalTorque,
 }
 
 /// Name of an isolated vsj instance: `[A-Za-z0-9-]{1,32}`.
@@ -367,7 +372,17 @@ impl Instance {
     pub fn root_path(&self) -> String {
         format!("{ROOT_BASE}/{}/", self.0)
     }
+
+    /// The instance's run-time directory for files that are not iceoryx2's:
+    /// `/tmp/vsj-run/<name>/` (the simulator's pty link `rig.pty`, logs).
+    #[must_use]
+    pub fn runtime_dir(&self) -> std::path::PathBuf {
+        std::path::Path::new(RUNTIME_BASE).join(&self.0)
+    }
 }
+
+/// Parent of every instance's [`Instance::runtime_dir`].
+pub const RUNTIME_BASE: &str = "/tmp/vsj-run";
 
 impl fmt::Display for Instance {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -426,6 +441,7 @@ mod tests {
             IoStatus::TOPIC,
             SimTruth::TOPIC,
             Health::TOPIC,
+            ExternalTorque::TOPIC,
         ];
         let mut sorted = topics.to_vec();
         sorted.sort();

@@ -44,6 +44,10 @@ pub struct SensorSample {
     pub theta_j: f64,
     /// Joint angular velocity, rad/s.
     pub omega_j: f64,
+    /// Torque vsj-io sent to motor A in the previous cycle (what the rig applies now), N m.
+    pub torque_a: f64,
+    /// Torque vsj-io sent to motor B in the previous cycle, N m.
+    pub torque_b: f64,
     /// Rig status bits exactly as the firmware sent them (defined by `vsj-wire`).
     pub rig_flags: u32,
     /// vsj-io state bits when the sample was published: [`SensorSample::HOLD_ACTIVE`],
@@ -110,6 +114,10 @@ pub struct MotorReference {
     pub omega_a_ref: f64,
     /// Motor B feed-forward velocity, rad/s.
     pub omega_b_ref: f64,
+    /// Feed-forward torque of motor A: the static load torque at the reference, N m.
+    pub tau_ff_a: f64,
+    /// Feed-forward torque of motor B: the static load torque at the reference, N m.
+    pub tau_ff_b: f64,
 }
 
 /// A requested joint state, on [`Topic::Setpoint`](crate::Topic::Setpoint).
@@ -476,13 +484,26 @@ impl ActivateResponse {
     }
 }
 
+/// An external torque on the simulated link, for experiments (release tests, pushes).
+/// Only the rig simulator listens; a real rig has no such input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ExternalTorqueV1")]
+pub struct ExternalTorque {
+    /// When it was sent, ns.
+    pub stamp_ns: u64,
+    /// Torque on the link, N m (eq. 13 sign convention).
+    pub tau_e: f64,
+}
+
 // Layout guards: if one of these fails, a field was added, removed or resized.
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
     use core::mem::size_of;
-    assert!(size_of::<SensorSample>() == 96);
+    assert!(size_of::<SensorSample>() == 112);
     assert!(size_of::<TorqueCommand>() == 40);
-    assert!(size_of::<MotorReference>() == 56);
+    assert!(size_of::<MotorReference>() == 72);
+    assert!(size_of::<ExternalTorque>() == 16);
     assert!(size_of::<JointSetpoint>() == 40);
     assert!(size_of::<SetpointStatus>() == 56);
     assert!(size_of::<StiffnessEstimate>() == 56);
