@@ -64,6 +64,8 @@ fn sensor(seq: u64) -> SensorSample {
         force_b: 11.0,
         theta_j: 0.25,
         omega_j: 0.01,
+        torque_a: 0.2,
+        torque_b: -0.1,
         rig_flags: 0x5,
         io_flags: SensorSample::MOTORS_ENABLED,
     }
