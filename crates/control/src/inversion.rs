@@ -94,6 +94,20 @@ pub enum InversionError {
         /// The feasible range there, N m/rad.
         range: StiffnessRange,
     },
+    /// The polynomial method's answer is not admissible in the exact model (a string
+    /// slack, or a motor angle outside its range): the fit is too coarse there.
+    #[error(
+        "the polynomial method's answer at {:.2} deg, {stiffness:.3} N m/rad is not admissible: {reason}",
+        theta_j.to_degrees()
+    )]
+    PolyInadmissible {
+        /// The requested angle, rad.
+        theta_j: f64,
+        /// The requested stiffness, N m/rad.
+        stiffness: f64,
+        /// Why.
+        reason: &'static str,
+    },
     /// An iterative solver did not converge (polynomial method only).
     #[error("the polynomial inversion did not converge at {:.2} deg, {stiffness:.3} N m/rad", theta_j.to_degrees())]
     NotConverged {

@@ -278,10 +278,13 @@ impl PolyInverter {
             let e1 = rj * (fa - fb) + target.tau_e;
             let e2 = rj * rj * (sa + sb) - target.stiffness;
             if e1.abs() < 1e-12 && e2.abs() < 1e-12 * target.stiffness {
-                return Ok(MotorAngles {
-                    theta_a: ta,
-                    theta_b: tb,
-                });
+                return self.admissible(
+                    target,
+                    MotorAngles {
+                        theta_a: ta,
+                        theta_b: tb,
+                    },
+                );
             }
             // Jacobian of (e1, e2) in (theta_a, theta_b).
             let (j11, j12, j21, j22) = (rj * dfa, -rj * dfb, rj * rj * dsa, rj * rj * dsb);
@@ -309,6 +312,27 @@ impl PolyInverter {
             theta_j: target.theta_j,
             stiffness: target.stiffness,
         })
+    }
+
+    /// Reject an answer that the exact model says leaves a string slack or that lies
+    /// outside the motor range.
+    fn admissible(&self, target: &JointTarget, m: MotorAngles) -> Result<MotorAngles, InversionError> {
+        let lim = &self.exact.limits;
+        let reject = |reason| InversionError::PolyInadmissible {
+            theta_j: target.theta_j,
+            stiffness: target.stiffness,
+            reason,
+        };
+        for th in [m.theta_a, m.theta_b] {
+            if !(th >= lim.theta_min && th <= lim.theta_max) {
+                return Err(reject("a motor angle is outside the motor range"));
+            }
+        }
+        let s = self.exact.joint.state(m.theta_a, m.theta_b, target.theta_j);
+        if !(s.a.taut && s.b.taut) {
+            return Err(reject("a string is slack in the exact model"));
+        }
+        Ok(m)
     }
 
     /// [`PolyInverter::invert`], with the exact model's verdict on the angles it chose.

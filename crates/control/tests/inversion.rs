@@ -256,3 +256,34 @@ fn polynomial_method_rejects_what_the_exact_one_rejects() {
     };
     assert!(matches!(p.invert(&t), Err(InversionError::Infeasible { .. })));
 }
+
+#[test]
+fn polynomial_answers_are_admissible_or_rejected() {
+    // Near the zero-tension floor the order-3 fit can put a string past slack; such an
+    // answer must be an error, never returned as motor references.
+    let exact = ExactInverter::new(&rig("rig.toml"));
+    let p = PolyInverter::new(exact, 3).expect("fit");
+    let (mut ok, mut rejected) = (0, 0);
+    for k in 0..=120 {
+        let tj = f64::to_radians(-60.0 + k as f64);
+        let r = exact.range(tj, 0.0).expect("range");
+        for f in [1e-4, 3e-3, 0.02, 0.5, 0.99] {
+            let t = JointTarget {
+                theta_j: tj,
+                stiffness: r.min + f * (r.max - r.min),
+                tau_e: 0.0,
+            };
+            match p.invert(&t) {
+                Ok(m) => {
+                    let s = exact.joint.state(m.theta_a, m.theta_b, tj);
+                    assert!(s.a.taut && s.b.taut, "{t:?}");
+                    assert!(m.theta_a <= exact.limits.theta_max && m.theta_b <= exact.limits.theta_max);
+                    ok += 1;
+                }
+                Err(InversionError::PolyInadmissible { .. } | InversionError::NotConverged { .. }) => rejected += 1,
+                Err(e) => panic!("{t:?}: {e}"),
+            }
+        }
+    }
+    assert!(ok > 500, "most requests are served: {ok} ok, {rejected} rejected");
+}

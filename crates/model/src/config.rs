@@ -30,6 +30,33 @@ pub struct RigParams {
     pub calibration: Calibration,
     /// The serial line to the rig.
     pub serial: SerialSettings,
+    /// vsj-io's deadline and safety hold.
+    pub io: IoSettings,
+}
+
+/// vsj-io's timing and its hold law.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IoSettings {
+    /// How long after a sensor frame arrives vsj-io waits for the active controller's
+    /// command before it applies the hold law for that cycle, us.
+    pub command_deadline_us: u32,
+    /// The hold law.
+    pub hold: HoldLaw,
+}
+
+/// vsj-io's hold law: each motor held where it was when the hold engaged, by a
+/// torque-limited PD plus the load torque computed from the measured string force.
+/// Never zero torque: the strings would unwind and the joint would go limp.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoldLaw {
+    /// Position gain, N m/rad.
+    pub kp: f64,
+    /// Velocity gain, N m s/rad.
+    pub kd: f64,
+    /// Torque limit of the hold, N m (at most the motor limit).
+    pub torque_limit_nm: f64,
 }
 
 /// Conversion between the raw integers on the wire and SI units.
@@ -340,6 +367,15 @@ impl RigParams {
         }
         if self.serial.baud == 0 {
             c.fail("serial.baud", "must be > 0");
+        }
+        if self.io.command_deadline_us == 0 {
+            c.fail("io.command_deadline_us", "must be > 0");
+        }
+        c.non_negative("io.hold.kp", self.io.hold.kp);
+        c.non_negative("io.hold.kd", self.io.hold.kd);
+        c.positive("io.hold.torque_limit_nm", self.io.hold.torque_limit_nm);
+        if self.io.hold.torque_limit_nm > m.torque_max_nm {
+            c.fail("io.hold.torque_limit_nm", format!("must not exceed motor.torque_max_nm = {}", m.torque_max_nm));
         }
         if !c.ok() {
             return; // the geometric checks below assume positive values
