@@ -178,7 +178,7 @@ pub(crate) fn all(rig: &RigParams, opts: &FigureOptions) -> Result<Vec<(&'static
         // The references leave a string slack in the exact model (set M, close to the
         // zero-tension floor), lie beyond the motor range (set P: a high-strain root), or
         // Newton found no solution.
-        Ok(_) | Err(InversionError::NotConverged { .. }) => {
+        Ok(_) | Err(InversionError::NotConverged { .. } | InversionError::PolyInadmissible { .. }) => {
             stiff_err.push(Cell::Failed);
             Cell::Failed
         }
