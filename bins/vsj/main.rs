@@ -1,0 +1,67 @@
+//! `vsj`: the command line of the variable-stiffness joint stack.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod args;
+mod model_cmd;
+
+/// Run, inspect and model a variable-stiffness joint driven by two twisted-string actuators.
+///
+/// Angles are in radians; a value ending in `deg` is in degrees (`20deg`). Other values
+/// are SI. `--json` prints one JSON object with snake_case keys in SI units.
+#[derive(Debug, Parser)]
+#[command(name = "vsj", version, about, long_about = None)]
+struct Cli {
+    /// Rig parameter file.
+    #[arg(long, global = true, env = "VSJ_RIG", default_value = "config/rig.toml")]
+    rig: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Evaluate the static model.
+    #[command(subcommand)]
+    Model(model_cmd::ModelCommand),
+    /// Motor angles that put the joint at an angle and stiffness (static inversion).
+    Invert(model_cmd::InvertArgs),
+    /// The feasible stiffness range over the joint range.
+    Envelope(model_cmd::EnvelopeArgs),
+    /// Write figures.
+    #[command(subcommand)]
+    Plot(model_cmd::PlotCommand),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("VSJ_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let out = args::Output { json: cli.json };
+    let rig = args::resolve_config(&cli.rig);
+    let result = match cli.command {
+        Command::Model(c) => model_cmd::model(&rig, &c, out),
+        Command::Invert(a) => model_cmd::invert(&rig, &a, out),
+        Command::Envelope(a) => model_cmd::envelope(&rig, &a, out),
+        Command::Plot(c) => model_cmd::plot(&rig, &c, out),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the chain of causes, most specific last.
+            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::FAILURE
+        }
+    }
+}
