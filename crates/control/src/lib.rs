@@ -23,9 +23,11 @@ pub mod estimator;
 pub mod inversion;
 pub mod pid;
 pub mod poly;
+pub mod trajectory;
 
 pub use envelope::{EnvelopePoint, envelope};
 pub use estimator::{LowPass, OnlineEstimate, OnlineStiffness, force_model_stiffness, position_model_stiffness};
 pub use inversion::{ExactInverter, InversionError, InversionLimits, JointTarget, MotorAngles, StiffnessRange};
 pub use pid::{Pid, PidGains, PidOutput};
 pub use poly::{FitError, InvSqrtPoly, PolyInversion, PolyInverter};
+pub use trajectory::{ReferencePoint, TrajectoryLimits, Transition};

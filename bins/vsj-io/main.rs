@@ -1,0 +1,51 @@
+//! `vsj-io`: the serial I/O bridge between the rig and the bus.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Parser;
+
+#[path = "../common.rs"]
+mod common;
+
+/// Bridge the rig's serial line and the vsj bus: sensor frames become SensorSamples, the
+/// active controller's TorqueCommands become command frames, with a safety hold when a
+/// command is late.
+#[derive(Debug, Parser)]
+#[command(name = "vsj-io", version, about)]
+struct Args {
+    /// Instance name (isolates this stack's shared memory).
+    #[arg(long, env = "VSJ_INSTANCE")]
+    instance: Option<String>,
+    /// Rig parameter file: calibration, serial port, limits, hold law.
+    #[arg(long, default_value = "config/rig.toml")]
+    rig: PathBuf,
+    /// Serial port, overriding the rig file (`sim`: the simulator's pty of this instance).
+    #[arg(long)]
+    port: Option<String>,
+}
+
+fn main() {
+    common::init_tracing();
+    if let Err(e) = run(Args::parse()) {
+        common::exit_with(&e);
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let instance = common::instance(args.instance.as_deref())?;
+    let rig = vsj_model::RigParams::load(&common::resolve_config(&args.rig))?;
+    let summary = vsj_nodes::io::run(vsj_nodes::io::IoOptions {
+        instance,
+        rig,
+        port: args.port,
+    })
+    .context("vsj-io")?;
+    tracing::info!(
+        "vsj-io stopped: {} frames, {} deadline misses, {} connects",
+        summary.frames,
+        summary.deadline_misses,
+        summary.connects
+    );
+    Ok(())
+}

@@ -1,0 +1,115 @@
+//! vsj-estimator: the joint stiffness from the sensors, three ways, each filtered and
+//! flagged valid or not (see `vsj_control::estimator`).
+
+use std::time::Duration;
+
+use vsj_bus::{Bus, Health, Instance, SensorSample, StiffnessEstimate, WaitOutcome, monotonic_ns};
+use vsj_control::{LowPass, OnlineStiffness, force_model_stiffness, position_model_stiffness};
+use vsj_model::{JointModel, RigParams};
+
+use crate::health::HealthReporter;
+
+/// Cut-off of the filters on the model-based estimates, Hz.
+pub const FILTER_HZ: f64 = 5.0;
+
+/// The three estimators, stepped once per sample. Pure: no bus.
+#[derive(Debug, Clone)]
+pub struct Estimators {
+    joint: JointModel,
+    force: LowPass,
+    position: LowPass,
+    online: OnlineStiffness,
+    fresh: [bool; 2],
+}
+
+impl Estimators {
+    /// Estimators for a rig sampled every `dt` seconds.
+    pub fn new(rig: &RigParams, dt: f64) -> Estimators {
+        Estimators {
+            joint: rig.joint(),
+            force: LowPass::new(FILTER_HZ, dt),
+            position: LowPass::new(FILTER_HZ, dt),
+            // About 1 s of memory at 1 kHz; needs ~0.3 deg of joint motion to be valid.
+            online: OnlineStiffness::new(0.999, 0.3f64.to_radians()),
+            fresh: [false; 2],
+        }
+    }
+
+    /// One sample in, one estimate out.
+    pub fn step(&mut self, s: &SensorSample) -> StiffnessEstimate {
+        let mut e = StiffnessEstimate {
+            seq: s.seq,
+            stamp_ns: monotonic_ns(),
+            theta_j: s.theta_j,
+            ..StiffnessEstimate::default()
+        };
+        match force_model_stiffness(&self.joint, s.theta_a, s.theta_b, s.force_a, s.force_b) {
+            Some(v) => {
+                e.force_model = self.force.update(v).unwrap_or(v);
+                e.valid |= StiffnessEstimate::FORCE_MODEL_VALID;
+                self.fresh[0] = true;
+            }
+            None => {
+                self.force.reset();
+                self.fresh[0] = false;
+            }
+        }
+        match position_model_stiffness(&self.joint, s.theta_a, s.theta_b, s.theta_j) {
+            Some(v) => {
+                e.position_model = self.position.update(v).unwrap_or(v);
+                e.valid |= StiffnessEstimate::POSITION_MODEL_VALID;
+                self.fresh[1] = true;
+            }
+            None => {
+                self.position.reset();
+                self.fresh[1] = false;
+            }
+        }
+        let rj = self.joint.link.pulley_radius_m;
+        let on = self.online.update(s.theta_j, rj * (s.force_a - s.force_b));
+        e.online = on.stiffness;
+        if on.valid {
+            e.valid |= StiffnessEstimate::ONLINE_VALID;
+        }
+        e
+    }
+}
+
+/// Run the estimator until SIGINT/SIGTERM.
+pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError> {
+    let bus = Bus::open(instance, "vsj-estimator")?;
+    let sensors = bus.subscriber::<SensorSample>()?;
+    let out = bus.publisher::<StiffnessEstimate>()?;
+    let waiter = sensors.waiter()?;
+    let mut health = HealthReporter::new(&bus, "vsj-estimator", Health::RUNNING)?;
+    let mut est = Estimators::new(rig, 1e-3);
+    let _ = sensors.drain(|_| {});
+    loop {
+        match waiter.wait(Duration::from_millis(200))? {
+            WaitOutcome::Interrupted => break,
+            WaitOutcome::Timeout => {
+                health.tick();
+                continue;
+            }
+            WaitOutcome::Notified => {}
+        }
+        // Every sample counts here (the filters and the online fit need them all).
+        let mut batch = [SensorSample::default(); 64];
+        let mut n = 0;
+        sensors.drain(|s| {
+            if n < batch.len() {
+                batch[n] = s;
+                n += 1;
+            }
+        })?;
+        for s in &batch[..n] {
+            let e = est.step(s);
+            if let Err(err) = out.publish(e) {
+                tracing::warn!("estimate publish failed: {err}");
+            }
+            health.cycle();
+        }
+    }
+    health.set_state(Health::STOPPING);
+    Ok(())
+}

@@ -1,0 +1,778 @@
+//! vsj-io: the bridge between the rig's serial line and the bus.
+//!
+//! Each sensor frame becomes a [`SensorSample`] in SI units, published with an event so
+//! the active controller wakes. vsj-io then waits until the command deadline for that
+//! controller's [`TorqueCommand`] with the same `seq` and sends it in the command frame;
+//! with none in time it applies its hold law for that cycle and counts a miss. It also
+//! runs the rig's arm handshake (`docs/protocol.md` section 12), arbitrates between
+//! controllers (only the active one is obeyed; others are standby), publishes
+//! [`IoStatus`], and survives a lost port: it reconnects with backoff and never exits
+//! because of the port.
+
+use std::io::ErrorKind;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serial2::SerialPort;
+use vsj_bus::{
+    ActivateResponse, ActivateServer, Bus, Health, Instance, IoStatus, Publisher, SensorSample, Subscriber,
+    TorqueCommand, WaitOutcome, Waiter, monotonic_ns,
+};
+use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
+use vsj_wire::{CommandFrame, EnableFlags, Frame, Header, SensorFrame, StatusFlags};
+
+use crate::health::HealthReporter;
+
+/// What vsj-io needs to run.
+#[derive(Debug, Clone)]
+pub struct IoOptions {
+    /// The instance to publish in.
+    pub instance: Instance,
+    /// The rig: calibration, port, limits, hold law.
+    pub rig: RigParams,
+    /// Override of `rig.serial.port`.
+    pub port: Option<String>,
+}
+
+/// Totals at exit.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IoSummary {
+    /// Sensor frames decoded.
+    pub frames: u64,
+    /// Cycles in which the active controller's command missed the deadline.
+    pub deadline_misses: u64,
+    /// Times the port was (re)opened.
+    pub connects: u64,
+}
+
+/// Why vsj-io stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The bus could not be opened.
+    #[error("cannot open the bus: {0}")]
+    Open(#[from] vsj_bus::OpenError),
+    /// A bus port could not be created.
+    #[error("cannot create a bus port: {0}")]
+    Port(#[from] vsj_bus::PortError),
+    /// The activation service could not be created.
+    #[error("cannot create the controller activation service: {0}")]
+    Rpc(#[from] vsj_bus::RpcError),
+    /// The event waiter could not be created.
+    #[error("cannot create the event waiter: {0}")]
+    Wait(#[from] vsj_bus::WaitError),
+}
+
+/// The state of the serial port, as published in [`IoStatus::port_state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PortState {
+    Connected,
+    Lost,
+    Reconnecting,
+}
+
+impl PortState {
+    fn code(self) -> u8 {
+        match self {
+            PortState::Connected => IoStatus::CONNECTED,
+            PortState::Lost => IoStatus::LOST,
+            PortState::Reconnecting => IoStatus::RECONNECTING,
+        }
+    }
+}
+
+/// Where the port is: a device path, or the simulator's pty link.
+fn port_path(instance: &Instance, port: &str) -> PathBuf {
+    if port == crate::SIM_PORT {
+        crate::sim_pty_link(instance)
+    } else {
+        PathBuf::from(port)
+    }
+}
+
+/// Reconnect delays: 50 ms doubling to 1 s.
+#[derive(Debug, Clone, Copy)]
+struct Backoff {
+    next: Duration,
+}
+
+impl Backoff {
+    const FIRST: Duration = Duration::from_millis(50);
+    const MAX: Duration = Duration::from_secs(1);
+    fn new() -> Backoff {
+        Backoff { next: Self::FIRST }
+    }
+    fn step(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(Self::MAX);
+        d
+    }
+}
+
+/// Velocity from successive positions on the rig clock, low-pass filtered.
+#[derive(Debug, Clone, Copy, Default)]
+struct Differentiator {
+    last: Option<(f64, u64)>,
+    value: f64,
+}
+
+impl Differentiator {
+    /// Cut-off of the velocity filter, Hz.
+    const CUTOFF_HZ: f64 = 200.0;
+    fn update(&mut self, x: f64, t_us: u64) -> f64 {
+        if let Some((x0, t0)) = self.last {
+            let dt = t_us.saturating_sub(t0) as f64 * 1e-6;
+            if dt > 0.0 && dt < 0.1 {
+                let a = 1.0 - (-std::f64::consts::TAU * Self::CUTOFF_HZ * dt).exp();
+                self.value += a * ((x - x0) / dt - self.value);
+            } else {
+                self.value = 0.0;
+            }
+        }
+        self.last = Some((x, t_us));
+        self.value
+    }
+    fn reset(&mut self) {
+        *self = Differentiator::default();
+    }
+}
+
+/// Raw sensor frames to [`SensorSample`]s in SI units: calibration, velocities by
+/// filtered differentiation on the rig clock, and the 32-bit frame seq extended to 64 bits.
+#[derive(Debug, Clone)]
+pub struct SampleConverter {
+    cal: Calibration,
+    vel: [Differentiator; 3],
+    seq_epoch: u64,
+    last_seq: Option<u32>,
+}
+
+impl SampleConverter {
+    /// A converter with the rig's calibration.
+    pub fn new(cal: Calibration) -> SampleConverter {
+        SampleConverter {
+            cal,
+            vel: [Differentiator::default(); 3],
+            seq_epoch: 0,
+            last_seq: None,
+        }
+    }
+
+    /// Forget velocity history (after a reconnect).
+    pub fn reset(&mut self) {
+        for v in &mut self.vel {
+            v.reset();
+        }
+    }
+
+    fn seq64(&mut self, seq: u32) -> u64 {
+        if let Some(last) = self.last_seq
+            && seq < last
+            && last > 0xF000_0000
+            && seq < 0x1000_0000
+        {
+            self.seq_epoch += 1;
+        }
+        self.last_seq = Some(seq);
+        (self.seq_epoch << 32) | u64::from(seq)
+    }
+
+    /// Convert one frame received at `host_rx_ns`. The applied torques, controller id and
+    /// vsj-io's own flags are left for the caller (zero here, but MOTORS_ENABLED and
+    /// TORQUE_CLAMPED, which come from the rig's status).
+    pub fn convert(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
+        let seq = self.seq64(header.seq);
+        let cal = &self.cal;
+        let t = header.time_us;
+        let theta_a = cal.motor_angle(body.encoder_a, false);
+        let theta_b = cal.motor_angle(body.encoder_b, true);
+        let theta_j = cal.joint_angle(body.joint_raw);
+        let mut io_flags = 0;
+        if body.status.contains(StatusFlags::MOTOR_A_ENABLED) && body.status.contains(StatusFlags::MOTOR_B_ENABLED) {
+            io_flags |= SensorSample::MOTORS_ENABLED;
+        }
+        if body
+            .status
+            .intersects(StatusFlags::TORQUE_CLAMPED_A | StatusFlags::TORQUE_CLAMPED_B)
+        {
+            io_flags |= SensorSample::TORQUE_CLAMPED;
+        }
+        SensorSample {
+            seq,
+            rig_time_us: t,
+            host_rx_ns,
+            theta_a,
+            theta_b,
+            omega_a: self.vel[0].update(theta_a, t),
+            omega_b: self.vel[1].update(theta_b, t),
+            force_a: cal.force(body.force_a_raw, false),
+            force_b: cal.force(body.force_b_raw, true),
+            theta_j,
+            omega_j: self.vel[2].update(theta_j, t),
+            rig_flags: body.status.bits(),
+            io_flags,
+            ..SensorSample::default()
+        }
+    }
+}
+
+/// The hold law: each motor held at `target` (rad) by a torque-limited PD plus the load
+/// torque the strings put on it (N m), computed from the measured force.
+pub fn hold_torque(law: &HoldLaw, target: f64, theta: f64, omega: f64, load_torque: f64) -> f64 {
+    let ff = if load_torque.is_finite() { load_torque } else { 0.0 };
+    let t = ff + law.kp * (target - theta) - law.kd * omega;
+    if t.is_finite() {
+        t.clamp(-law.torque_limit_nm, law.torque_limit_nm)
+    } else {
+        0.0
+    }
+}
+
+/// Static load torque of one motor from its measured string force: eqs. (6)/(7) give
+/// `tau_L / F_L = theta r^2 / p`.
+pub fn load_torque_from_force(joint: &JointModel, force: f64, theta: f64, p: f64) -> f64 {
+    if force <= 0.0 || p <= 0.0 {
+        return 0.0;
+    }
+    let r = joint.strings.radius_m;
+    force * theta * r * r / p
+}
+
+/// The last `N` cycle latencies, for percentiles.
+#[derive(Debug, Clone)]
+struct Latencies {
+    ring: Vec<u64>,
+    next: usize,
+    filled: bool,
+    scratch: Vec<u64>,
+}
+
+impl Latencies {
+    fn new(n: usize) -> Latencies {
+        Latencies {
+            ring: vec![0; n],
+            next: 0,
+            filled: false,
+            scratch: Vec::with_capacity(n),
+        }
+    }
+    fn push(&mut self, ns: u64) {
+        self.ring[self.next] = ns;
+        self.next = (self.next + 1) % self.ring.len();
+        self.filled |= self.next == 0;
+    }
+    /// (p50, p99) in ns.
+    fn percentiles(&mut self) -> (u64, u64) {
+        let n = if self.filled { self.ring.len() } else { self.next };
+        if n == 0 {
+            return (0, 0);
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.ring[..n]);
+        self.scratch.sort_unstable();
+        let at = |q: f64| self.scratch[((n - 1) as f64 * q).round() as usize];
+        (at(0.5), at(0.99))
+    }
+}
+
+/// Which controller vsj-io obeys, and which others are ready to take over.
+#[derive(Debug, Clone, Default)]
+struct Arbiter {
+    active: u64,
+    /// (controller id, seq of its latest command) of recent non-active controllers.
+    standby: Vec<(u64, u64)>,
+    consecutive_misses: u64,
+}
+
+impl Arbiter {
+    /// Misses in a row after which the active controller is reported lost.
+    const LOST_AFTER: u64 = 20;
+    /// A standby controller counts as ready if it answered one of the last few cycles.
+    const READY_WITHIN: u64 = 5;
+
+    fn note_standby(&mut self, id: u64, seq: u64) {
+        match self.standby.iter_mut().find(|(i, _)| *i == id) {
+            Some(e) => e.1 = e.1.max(seq),
+            None => {
+                if self.standby.len() >= 16 {
+                    self.standby.remove(0);
+                }
+                self.standby.push((id, seq));
+            }
+        }
+    }
+
+    fn is_ready(&self, id: u64, current_seq: u64) -> bool {
+        self.standby
+            .iter()
+            .any(|&(i, s)| i == id && current_seq.saturating_sub(s) <= Self::READY_WITHIN)
+    }
+
+    fn controller_lost(&self) -> bool {
+        self.active != 0 && self.consecutive_misses >= Self::LOST_AFTER
+    }
+}
+
+/// Per-motor hold state.
+#[derive(Debug, Clone, Copy, Default)]
+struct Hold {
+    active: bool,
+    target_a: f64,
+    target_b: f64,
+}
+
+/// The I/O bridge's state between frames.
+struct Bridge {
+    instance: Instance,
+    rig: RigParams,
+    joint: JointModel,
+    cal: Calibration,
+    converter: SampleConverter,
+    deadline: Duration,
+    sensors: Publisher<SensorSample>,
+    status: Publisher<IoStatus>,
+    torque: Subscriber<TorqueCommand>,
+    waiter: Waiter,
+    activate: ActivateServer,
+    health: HealthReporter,
+    decoder: vsj_wire::Decoder,
+    frames: Vec<Frame>,
+    out: [u8; vsj_wire::MAX_FRAME_LEN],
+    cmd_seq: u32,
+    hold: Hold,
+    arbiter: Arbiter,
+    applied: (f64, f64),
+    latencies: Latencies,
+    summary: IoSummary,
+    cycles: u64,
+    port_state: PortState,
+    rate: (Instant, u64, f64),
+    last_status: Instant,
+    stopping: Option<u32>,
+}
+
+impl Bridge {
+    fn publish_status(&mut self) {
+        let (p50, p99) = self.latencies.percentiles();
+        let c = self.decoder.counters();
+        let st = IoStatus {
+            stamp_ns: monotonic_ns(),
+            frames_ok: c.frames_ok,
+            crc_errors: c.crc_errors,
+            resyncs: c.resyncs,
+            decode_errors: c.garbage + c.truncated + c.unknown_version + c.unknown_type + c.body_errors,
+            deadline_misses: self.summary.deadline_misses,
+            cycles: self.cycles,
+            active_controller_id: self.arbiter.active,
+            latency_p50_ns: p50,
+            latency_p99_ns: p99,
+            rate_hz: self.rate.2,
+            hold_active: u8::from(self.hold.active),
+            port_state: self.port_state.code(),
+            ..IoStatus::default()
+        };
+        if let Err(e) = self.status.publish(st) {
+            tracing::debug!("io status publish failed: {e}");
+        }
+        self.last_status = Instant::now();
+    }
+
+    fn maybe_publish_status(&mut self) {
+        let now = Instant::now();
+        let (t0, n0, _) = self.rate;
+        let dt = now.duration_since(t0).as_secs_f64();
+        if dt >= 1.0 {
+            self.rate = (now, self.summary.frames, (self.summary.frames - n0) as f64 / dt);
+        }
+        if now.duration_since(self.last_status) >= Duration::from_millis(100) {
+            self.publish_status();
+        }
+    }
+
+    fn to_sample(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
+        let mut io_flags = 0;
+        if self.hold.active {
+            io_flags |= SensorSample::HOLD_ACTIVE;
+        }
+        if self.arbiter.controller_lost() {
+            io_flags |= SensorSample::CONTROLLER_LOST;
+        }
+        let mut s = self.converter.convert(header, body, host_rx_ns);
+        s.io_flags |= io_flags;
+        s.torque_a = self.applied.0;
+        s.torque_b = self.applied.1;
+        s.controller_id = self.arbiter.active;
+        s
+    }
+
+    /// Wait until the deadline for the active controller's command answering `seq`.
+    fn await_command(&mut self, seq: u64, deadline: Instant) -> Option<TorqueCommand> {
+        loop {
+            let mut got = None;
+            let active = self.arbiter.active;
+            let mut standby = [(0u64, 0u64); 8];
+            let mut n_standby = 0;
+            let drained = self.torque.drain(|c| {
+                if c.controller_id == active && active != 0 {
+                    if c.seq == seq {
+                        got = Some(c);
+                    }
+                } else if n_standby < standby.len() {
+                    standby[n_standby] = (c.controller_id, c.seq);
+                    n_standby += 1;
+                }
+            });
+            if let Err(e) = drained {
+                tracing::warn!("torque receive failed: {e}");
+            }
+            for &(id, s) in &standby[..n_standby] {
+                self.arbiter.note_standby(id, s);
+            }
+            if got.is_some() {
+                return got;
+            }
+            let now = Instant::now();
+            if active == 0 || now >= deadline {
+                return None;
+            }
+            match self.waiter.wait(deadline - now) {
+                Ok(WaitOutcome::Interrupted) => return None,
+                Ok(_) => {}
+                Err(e) => {
+                    tracing::warn!("waiting for the controller failed: {e}");
+                    return None;
+                }
+            }
+        }
+    }
+
+    /// Serve pending activation requests at this cycle boundary.
+    fn serve_activations(&mut self, current_seq: u64) {
+        loop {
+            let incoming = match self.activate.receive() {
+                Ok(Some(i)) => i,
+                Ok(None) => return,
+                Err(e) => {
+                    tracing::warn!("activation receive failed: {e}");
+                    return;
+                }
+            };
+            let req = incoming.request();
+            let mut resp = ActivateResponse {
+                active_controller_id: self.arbiter.active,
+                switched_at_seq: current_seq + 1,
+                ..ActivateResponse::default()
+            };
+            if req.controller_id == 0 {
+                resp.reason = ActivateResponse::INVALID_ID;
+            } else if req.controller_id == self.arbiter.active {
+                resp.accepted = 1;
+            } else if !self.arbiter.is_ready(req.controller_id, current_seq) {
+                resp.reason = ActivateResponse::NOT_READY;
+            } else {
+                let old = self.arbiter.active;
+                self.arbiter.active = req.controller_id;
+                self.arbiter.consecutive_misses = 0;
+                resp.accepted = 1;
+                resp.active_controller_id = req.controller_id;
+                tracing::info!(
+                    "controller {} active from cycle {} (was {})",
+                    req.controller_id,
+                    current_seq + 1,
+                    if old == 0 { "none".to_string() } else { old.to_string() }
+                );
+            }
+            if let Err(e) = incoming.respond(resp) {
+                tracing::warn!("activation response failed: {e}");
+            }
+        }
+    }
+
+    /// Handle one sensor frame; returns the command frame bytes to send.
+    fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64, rx: Instant) -> usize {
+        let sample = self.to_sample(header, body, host_rx_ns);
+        if let Err(e) = self.sensors.publish_and_notify(sample) {
+            tracing::warn!("sensor publish failed: {e}");
+        }
+        self.summary.frames += 1;
+        self.cycles += 1;
+        let disarmed = body.status.contains(StatusFlags::DISARMED);
+        let cmd = if self.stopping.is_some() || disarmed {
+            None
+        } else {
+            self.await_command(sample.seq, rx + self.deadline)
+        };
+        let (ta, tb) = match cmd {
+            Some(c) if c.torque_a.is_finite() && c.torque_b.is_finite() => {
+                self.hold.active = false;
+                self.arbiter.consecutive_misses = 0;
+                (c.torque_a, c.torque_b)
+            }
+            _ => {
+                if self.arbiter.active != 0 && !disarmed && self.stopping.is_none() {
+                    self.summary.deadline_misses += 1;
+                    self.arbiter.consecutive_misses += 1;
+                }
+                if !self.hold.active {
+                    self.hold = Hold {
+                        active: true,
+                        target_a: sample.theta_a,
+                        target_b: sample.theta_b,
+                    };
+                    tracing::debug!("hold engaged at cycle {}", sample.seq);
+                }
+                let (pa, pb) = self.joint.lengths(sample.theta_j);
+                let law = &self.rig.io.hold;
+                let ffa = load_torque_from_force(&self.joint, sample.force_a, sample.theta_a, pa);
+                let ffb = load_torque_from_force(&self.joint, sample.force_b, sample.theta_b, pb);
+                (
+                    hold_torque(law, self.hold.target_a, sample.theta_a, sample.omega_a, ffa),
+                    hold_torque(law, self.hold.target_b, sample.theta_b, sample.omega_b, ffb),
+                )
+            }
+        };
+        let tmax = self.rig.motor.torque_max_nm;
+        let (ta, tb) = (ta.clamp(-tmax, tmax), tb.clamp(-tmax, tmax));
+        let frame = if disarmed || self.stopping.is_some() {
+            // Answer a DISARMED frame with a disable: that re-arms the rig (protocol 12).
+            self.hold.active = true;
+            self.applied = (0.0, 0.0);
+            CommandFrame::disable(header.seq)
+        } else {
+            self.applied = (ta, tb);
+            CommandFrame {
+                answers_seq: header.seq,
+                torque_a_raw: self.cal.torque_counts(ta),
+                torque_b_raw: self.cal.torque_counts(tb),
+                enable: EnableFlags::BOTH,
+            }
+        };
+        self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        let h = Header::command(self.cmd_seq, header.time_us);
+        let n = match vsj_wire::encode_command(&h, &frame, &mut self.out) {
+            Ok(n) => n,
+            Err(e) => {
+                tracing::error!("cannot encode a command frame: {e}");
+                0
+            }
+        };
+        if let Some(left) = self.stopping.as_mut() {
+            *left = left.saturating_sub(1);
+        }
+        self.serve_activations(sample.seq);
+        n
+    }
+
+    fn reset_link_state(&mut self) {
+        self.decoder.reset();
+        self.converter.reset();
+        self.hold.active = false;
+    }
+}
+
+/// Open the port, or explain why not.
+fn open_port(path: &PathBuf, baud: u32) -> std::io::Result<SerialPort> {
+    let mut port = SerialPort::open(path, baud)?;
+    port.set_read_timeout(Duration::from_millis(20))?;
+    port.set_write_timeout(Duration::from_millis(5))?;
+    Ok(port)
+}
+
+/// Run vsj-io until SIGINT/SIGTERM.
+pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
+    let bus = Bus::open(&opts.instance, "vsj-io")?;
+    let torque = bus.subscriber::<TorqueCommand>()?;
+    let mut waiter = Waiter::new()?;
+    waiter.watch(&torque)?;
+    let port_name = opts.port.clone().unwrap_or_else(|| opts.rig.serial.port.clone());
+    let path = port_path(&opts.instance, &port_name);
+    let mut b = Bridge {
+        joint: opts.rig.joint(),
+        cal: opts.rig.calibration,
+        deadline: Duration::from_micros(u64::from(opts.rig.io.command_deadline_us)),
+        sensors: bus.publisher::<SensorSample>()?,
+        status: bus.publisher::<IoStatus>()?,
+        torque,
+        waiter,
+        activate: bus.activate_server()?,
+        health: HealthReporter::new(&bus, "vsj-io", Health::STARTING)?,
+        decoder: vsj_wire::Decoder::new(),
+        frames: Vec::with_capacity(64),
+        out: [0; vsj_wire::MAX_FRAME_LEN],
+        converter: SampleConverter::new(opts.rig.calibration),
+        cmd_seq: 0,
+        hold: Hold::default(),
+        arbiter: Arbiter::default(),
+        applied: (0.0, 0.0),
+        latencies: Latencies::new(4096),
+        summary: IoSummary::default(),
+        cycles: 0,
+        port_state: PortState::Reconnecting,
+        rate: (Instant::now(), 0, 0.0),
+        last_status: Instant::now(),
+        stopping: None,
+        instance: opts.instance.clone(),
+        rig: opts.rig,
+    };
+    tracing::info!(
+        "vsj-io: instance {}, port {} ({})",
+        b.instance,
+        port_name,
+        path.display()
+    );
+    let mut backoff = Backoff::new();
+    let mut buf = [0u8; 512];
+    'outer: loop {
+        // (Re)connect.
+        let port = loop {
+            if bus.shutdown_requested() {
+                break 'outer;
+            }
+            match open_port(&path, b.rig.serial.baud) {
+                Ok(p) => break p,
+                Err(e) => {
+                    b.port_state = if b.summary.connects == 0 {
+                        PortState::Reconnecting
+                    } else {
+                        PortState::Lost
+                    };
+                    let wait = backoff.step();
+                    tracing::debug!("cannot open {}: {e}; retrying in {wait:?}", path.display());
+                    b.publish_status();
+                    b.health.tick();
+                    let _ = bus.sleep(wait);
+                }
+            }
+        };
+        b.summary.connects += 1;
+        b.port_state = PortState::Connected;
+        b.reset_link_state();
+        b.health.set_state(Health::RUNNING);
+        tracing::info!("port {} open", path.display());
+        b.publish_status();
+        let mut last_frame = Instant::now();
+        loop {
+            if bus.shutdown_requested() && b.stopping.is_none() {
+                // Shutdown order: controllers are stopped first; vsj-io holds, then sends
+                // a few disable commands so the rig switches the motors off.
+                tracing::info!("stopping: disabling the motors");
+                b.stopping = Some(3);
+            }
+            if b.stopping == Some(0) {
+                break 'outer;
+            }
+            if b.stopping.is_some() && last_frame.elapsed() > Duration::from_millis(200) {
+                break 'outer;
+            }
+            let n = match port.read(&mut buf) {
+                Ok(0) => {
+                    tracing::warn!("port {} closed by the rig", path.display());
+                    break;
+                }
+                Ok(n) => n,
+                Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
+                    b.maybe_publish_status();
+                    b.health.tick();
+                    if last_frame.elapsed() > Duration::from_millis(500) && b.summary.frames > 0 {
+                        tracing::debug!("no frames for 500 ms");
+                    }
+                    continue;
+                }
+                Err(e) => {
+                    tracing::warn!("port {} lost: {e}", path.display());
+                    break;
+                }
+            };
+            let rx = Instant::now();
+            let rx_ns = monotonic_ns();
+            let bytes = buf.get(..n).unwrap_or(&[]);
+            let frames = &mut b.frames;
+            frames.clear();
+            b.decoder.push(bytes, |f| frames.push(f));
+            let frames = std::mem::take(&mut b.frames);
+            let mut write_failed = false;
+            for f in &frames {
+                if let Frame::Sensor { header, body } = f {
+                    last_frame = rx;
+                    let len = b.on_sensor(header, body, rx_ns, rx);
+                    if let Err(e) = port.write_all(b.out.get(..len).unwrap_or(&[])) {
+                        tracing::warn!("write to {} failed: {e}", path.display());
+                        write_failed = true;
+                        break;
+                    }
+                    b.latencies.push(monotonic_ns().saturating_sub(rx_ns));
+                    b.health.cycle();
+                }
+            }
+            b.frames = frames;
+            b.maybe_publish_status();
+            if write_failed {
+                break;
+            }
+        }
+        // The port is gone: safe state. Nothing can reach the rig; its watchdog disarms
+        // it. Forget the hold target: positions will be re-read after reconnecting.
+        b.port_state = PortState::Lost;
+        b.hold.active = false;
+        b.health.set_state(Health::FAULT);
+        b.publish_status();
+        backoff = Backoff::new();
+        let _ = bus.sleep(backoff.step());
+    }
+    b.health.set_state(Health::STOPPING);
+    b.publish_status();
+    Ok(b.summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hold_law_is_limited_and_never_zero_under_load() {
+        let law = HoldLaw {
+            kp: 1.0,
+            kd: 0.004,
+            torque_limit_nm: 0.8,
+        };
+        assert!((hold_torque(&law, 500.0, 500.0, 0.0, 0.3) - 0.3).abs() < 1e-12);
+        assert_eq!(hold_torque(&law, 600.0, 500.0, 0.0, 0.3), 0.8);
+        assert_eq!(hold_torque(&law, 0.0, 500.0, 0.0, 0.3), -0.8);
+        assert_eq!(hold_torque(&law, 500.0, f64::NAN, 0.0, 0.3), 0.0);
+    }
+
+    #[test]
+    fn load_torque_from_force_matches_the_model() {
+        let rig = RigParams::from_toml_str(include_str!("../../../config/rig.toml"), "rig.toml".as_ref()).unwrap();
+        let j = rig.joint();
+        let s = j.strings.state(560.0, 0.05);
+        let t = load_torque_from_force(&j, s.force, 560.0, 0.05);
+        assert!((t - s.torque).abs() < 1e-12);
+    }
+
+    #[test]
+    fn latency_percentiles() {
+        let mut l = Latencies::new(100);
+        for k in 1..=100 {
+            l.push(k);
+        }
+        assert_eq!(l.percentiles(), (51, 99));
+        l.push(1000);
+        assert_eq!(l.percentiles().1, 100);
+    }
+
+    #[test]
+    fn backoff_doubles_to_a_cap() {
+        let mut b = Backoff::new();
+        let steps: Vec<u128> = (0..8).map(|_| b.step().as_millis()).collect();
+        assert_eq!(steps, vec![50, 100, 200, 400, 800, 1000, 1000, 1000]);
+    }
+
+    #[test]
+    fn arbiter_readiness_needs_a_recent_command() {
+        let mut a = Arbiter::default();
+        a.note_standby(7, 100);
+        assert!(a.is_ready(7, 103));
+        assert!(!a.is_ready(7, 110));
+        assert!(!a.is_ready(8, 100));
+    }
+}

@@ -1,0 +1,918 @@
+//! `vsj-rig-sim`: the simulated rig firmware on a pty, paced in real time.
+//!
+//! The plant, sensors and firmware are [`vsj_sim::Rig`]; this module puts it on a
+//! pseudo-terminal and runs it against a monotonic clock, as firmware on a
+//! microcontroller would run against its timer:
+//!
+//! - **One sensor frame per period** (`timing.frame_rate_hz`). Frame `k` is sampled at
+//!   rig time `k * period` and handed to the pty when its last byte would have left a
+//!   UART at `serial.baud` (8N1, 10 bits per byte): a pty has no baud rate of its own.
+//! - **Commands** are timestamped when their bytes are read and applied, in rig-time
+//!   order, at arrival + their own transmission time (`advance_to` then
+//!   `receive_command`), before any frame sampled later. The physics therefore does not
+//!   depend on when this process happens to run, only the send times jitter.
+//! - **No bursts.** A loop that wakes more than [`MAX_LATE_PERIODS`] periods late skips
+//!   the missed slots (`overruns`); the physics still advances to the current time.
+//! - **No host** (every slave fd closed: the master reads EIO): nothing is written, the
+//!   rig keeps simulating, and frames flow again as soon as a host opens the slave.
+//!   A write that cannot complete within [`WRITE_TIMEOUT`] drops the frame; the loop is
+//!   never blocked longer than that.
+//!
+//! # Threads and timing
+//! serial2's read timeout has millisecond resolution (`as_millis()`; a sub-millisecond
+//! timeout becomes a zero-timeout poll, i.e. a busy spin), so it cannot be the sleep of a
+//! 1 ms loop. Instead a **reader thread** blocks in `read` on a clone of the master (20 ms
+//! timeout, to notice a stop request), stamps each chunk with the rig clock the moment it
+//! arrives, decodes it and queues the events; the **main thread** sleeps until the next
+//! frame's send time ([`Bus::sleep`], which also returns on SIGINT/SIGTERM) with 1 ns
+//! timer slack, drains the queue and does the frame. At 1 kHz that is about two wake-ups
+//! per millisecond (one per frame, one per command), and no spinning.
+
+use std::collections::VecDeque;
+use std::fmt;
+use std::io::{ErrorKind, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serial2::SerialPort;
+use tracing::{debug, error, info, warn};
+use vsj_bus::{Bus, ExternalTorque, Health, Instance, OpenError, PortError, SimTruth, WaitOutcome};
+use vsj_model::RigParams;
+use vsj_sim::{Rig, SimConfig, Truth};
+use vsj_wire::{COMMAND_FRAME_LEN, CommandFrame, DecodeError, Decoder, Frame, Header, SENSOR_FRAME_LEN};
+
+use crate::health::HealthReporter;
+
+/// A frame handed over more than this many periods after its send time is not sent
+/// late: its slot and the missed ones are skipped (`overruns`), so the host never gets a
+/// catch-up burst.
+pub const MAX_LATE_PERIODS: u64 = 3;
+
+/// How long a write may wait for room in the pty before the frame is dropped.
+pub const WRITE_TIMEOUT: Duration = Duration::from_millis(2);
+
+/// How long the reader thread blocks in one `read` (bounds how fast it notices a stop).
+const READ_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// How often the reader thread retries while no host has the slave open.
+const NO_HOST_RETRY: Duration = Duration::from_millis(5);
+
+/// Events queued by the reader thread (about one second of commands at 1 kHz).
+const RX_QUEUE: usize = 1024;
+
+/// The process name in [`Health`] and of the iceoryx2 node.
+pub const NODE_NAME: &str = "vsj-rig-sim";
+
+/// What [`run`] needs.
+#[derive(Debug, Clone)]
+pub struct RigSimOptions {
+    /// The vsj instance (bus and runtime directory).
+    pub instance: Instance,
+    /// The rig: physics, and `serial.baud` for the pacing.
+    pub rig: RigParams,
+    /// The simulated hardware: rates, sensors, firmware, faults.
+    pub sim: SimConfig,
+    /// Where to link the pty's slave device (default [`sim_pty_link`](crate::sim_pty_link)).
+    pub link: PathBuf,
+    /// Overrides `sim.faults.corrupt_probability` when set.
+    pub corrupt_probability: Option<f64>,
+}
+
+impl RigSimOptions {
+    /// Options with the default link of `instance` and the configured fault rate.
+    #[must_use]
+    pub fn new(instance: Instance, rig: RigParams, sim: SimConfig) -> RigSimOptions {
+        RigSimOptions {
+            link: crate::sim_pty_link(&instance),
+            instance,
+            rig,
+            sim,
+            corrupt_probability: None,
+        }
+    }
+}
+
+/// What a run did, returned when it stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RigSimSummary {
+    /// Sensor frames sampled (sent, dropped, or sampled while no host was connected).
+    pub frames_sampled: u64,
+    /// Sensor frames written completely to the pty.
+    pub frames_sent: u64,
+    /// Frames dropped because the pty had no room within [`WRITE_TIMEOUT`] (a host that
+    /// does not read) or the write failed.
+    pub dropped_frames: u64,
+    /// Frames sampled while no host had the pty open (not written).
+    pub frames_without_host: u64,
+    /// Frame slots skipped because the loop woke too late ([`MAX_LATE_PERIODS`]).
+    pub overruns: u64,
+    /// Sensor frames corrupted on purpose (fault injection).
+    pub corrupted_frames: u64,
+    /// Valid command frames handed to the firmware (it refuses enables while disarmed).
+    pub commands_applied: u64,
+    /// Received runs the firmware's decoder rejected (COBS, CRC, version, type, length).
+    pub rx_errors: u64,
+    /// Sensor frames received (an echo of our own output); ignored.
+    pub echoes_ignored: u64,
+    /// Times a host opened the pty.
+    pub host_connects: u64,
+    /// Rig clock at the end, us.
+    pub rig_time_us: u64,
+}
+
+impl fmt::Display for RigSimSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} overruns, \
+             {} corrupted; {} commands applied, {} rx errors, {} echoes ignored; {} host connects",
+            self.rig_time_us as f64 * 1e-6,
+            self.frames_sampled,
+            self.frames_sent,
+            self.dropped_frames,
+            self.frames_without_host,
+            self.overruns,
+            self.corrupted_frames,
+            self.commands_applied,
+            self.rx_errors,
+            self.echoes_ignored,
+            self.host_connects,
+        )
+    }
+}
+
+/// Why the simulator could not start (once running, it only stops on a signal).
+#[derive(Debug, thiserror::Error)]
+pub enum RigSimError {
+    /// The corrupt probability override is outside [0, 1].
+    #[error("corrupt probability must be in [0, 1] (got {0})")]
+    CorruptProbability(f64),
+    /// The line is too slow for the frame rate: a frame would not finish before the next.
+    #[error(
+        "serial.baud = {baud} is too slow for timing.frame_rate_hz = {rate}: a {len}-byte sensor \
+         frame takes {frame_us} us on an 8N1 line, the frame period is {period_us} us"
+    )]
+    LineTooSlow {
+        /// The configured baud rate.
+        baud: u32,
+        /// The configured frame rate, Hz.
+        rate: u32,
+        /// Sensor frame length on the wire.
+        len: usize,
+        /// Its transmission time, us.
+        frame_us: u64,
+        /// The frame period, us.
+        period_us: u64,
+    },
+    /// The pty pair could not be created or configured.
+    #[error("cannot set up the pty: {what}")]
+    Pty {
+        /// What was being done.
+        what: &'static str,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The directory of the link could not be created.
+    #[error("cannot create directory {}", path.display())]
+    RuntimeDir {
+        /// The directory.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The link to the slave device could not be made.
+    #[error("cannot link {} to {}", link.display(), target.display())]
+    Link {
+        /// The link.
+        link: PathBuf,
+        /// The slave device.
+        target: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The bus could not be opened.
+    #[error(transparent)]
+    Bus(#[from] OpenError),
+    /// A bus port could not be created.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// The serial reader thread could not be started.
+    #[error("cannot start the serial reader thread")]
+    Thread(#[source] std::io::Error),
+}
+
+/// Runs the simulated rig until SIGINT/SIGTERM; see the [module docs](self).
+///
+/// Prints one line `pty <slave path> link <link path>` on stdout once the device is
+/// ready, and removes the link on the way out (if it still points to this pty).
+///
+/// # Errors
+/// [`RigSimError`] if the options are inconsistent or the pty, link, bus or reader
+/// thread cannot be set up.
+pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
+    let RigSimOptions {
+        instance,
+        rig: rig_params,
+        mut sim,
+        link,
+        corrupt_probability,
+    } = opts;
+    if let Some(p) = corrupt_probability {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(RigSimError::CorruptProbability(p));
+        }
+        sim.faults.corrupt_probability = p;
+    }
+    let timing = Timing::new(rig_params.serial.baud, sim.timing.frame_rate_hz)?;
+
+    let slack = tighten_timer_slack();
+    let (mut master, slave) = SerialPort::pair().map_err(|source| RigSimError::Pty {
+        what: "creating the pty pair",
+        source,
+    })?;
+    let slave_path =
+        std::fs::read_link(format!("/proc/self/fd/{}", slave.as_raw_fd())).map_err(|source| RigSimError::Pty {
+            what: "reading the slave's name",
+            source,
+        })?;
+    // From here on only a host holds the slave open, so the master sees its open/close.
+    drop(slave);
+    master
+        .set_write_timeout(WRITE_TIMEOUT)
+        .map_err(|source| RigSimError::Pty {
+            what: "setting the write timeout",
+            source,
+        })?;
+    let mut reader_port = master.try_clone().map_err(|source| RigSimError::Pty {
+        what: "cloning the master",
+        source,
+    })?;
+    reader_port
+        .set_read_timeout(READ_TIMEOUT)
+        .map_err(|source| RigSimError::Pty {
+            what: "setting the read timeout",
+            source,
+        })?;
+
+    let bus = Bus::open(&instance, NODE_NAME)?;
+    let truth_pub = bus.publisher::<SimTruth>()?;
+    let ext_sub = bus.subscriber::<ExternalTorque>()?;
+    let mut health = HealthReporter::new(&bus, NODE_NAME, Health::STARTING)?;
+
+    let link_guard = LinkGuard::install(&link, &slave_path)?;
+    announce(&slave_path, &link);
+    info!(
+        instance = %instance,
+        "rig simulator on {} (link {}): {} Hz frames, {} baud ({} us per sensor frame, {} us per command), \
+         corrupt probability {}{}",
+        slave_path.display(),
+        link.display(),
+        sim.timing.frame_rate_hz,
+        rig_params.serial.baud,
+        timing.sensor_tx_us,
+        timing.command_tx_us,
+        sim.faults.corrupt_probability,
+        if slack { "" } else { " (timer slack unchanged)" },
+    );
+
+    let clock = RigClock::start();
+    let stop = Arc::new(AtomicBool::new(false));
+    let host = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = sync_channel(RX_QUEUE);
+    let reader = {
+        let ctx = ReaderCtx {
+            port: reader_port,
+            clock,
+            events: tx,
+            host: Arc::clone(&host),
+            stop: Arc::clone(&stop),
+            command_tx_us: timing.command_tx_us,
+        };
+        std::thread::Builder::new()
+            .name("rig-sim-serial".into())
+            .spawn(move || ctx.run())
+            .map_err(RigSimError::Thread)?
+    };
+
+    let mut sim_loop = SimLoop {
+        rig: Rig::new(&rig_params, &sim),
+        timing,
+        clock,
+        master,
+        rx,
+        host,
+        host_seen: false,
+        pending: VecDeque::new(),
+        need_delimiter: false,
+        stalled: false,
+        summary: RigSimSummary::default(),
+    };
+    health.set_state(Health::RUNNING);
+    sim_loop.run(&bus, &truth_pub, &ext_sub, &mut health);
+    health.set_state(Health::STOPPING);
+
+    let summary = sim_loop.finish(&stop, reader);
+    drop(link_guard);
+    Ok(summary)
+}
+
+/// Prints the device line for whoever started us (stdout, flushed).
+fn announce(slave: &Path, link: &Path) {
+    let mut out = std::io::stdout().lock();
+    let written = writeln!(out, "pty {} link {}", slave.display(), link.display()).and_then(|()| out.flush());
+    if let Err(e) = written {
+        warn!("cannot print the pty line on stdout: {e}");
+    }
+}
+
+/// Asks the kernel for 1 ns timer slack for this thread and the threads it starts
+/// (default 50 us), so sleeps end close to their deadline. Returns whether it worked.
+#[allow(unsafe_code)]
+fn tighten_timer_slack() -> bool {
+    let slack_ns: libc::c_ulong = 1;
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument by value and touches no
+    // memory of this process; it only changes the calling thread's timer slack.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, slack_ns) == 0 }
+}
+
+/// Microseconds since start on a monotonic clock: the rig's clock.
+#[derive(Debug, Clone, Copy)]
+struct RigClock(Instant);
+
+impl RigClock {
+    fn start() -> RigClock {
+        RigClock(Instant::now())
+    }
+
+    fn now_us(self) -> u64 {
+        u64::try_from(self.0.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+}
+
+/// Time on an 8N1 line of `len` bytes at `baud`, us, rounded up.
+#[must_use]
+pub fn line_time_us(len: usize, baud: u32) -> u64 {
+    let bits = u64::try_from(len).unwrap_or(u64::MAX).saturating_mul(10);
+    bits.saturating_mul(1_000_000).div_ceil(u64::from(baud.max(1)))
+}
+
+/// The frame schedule: slot `k` is sampled at `frame_time(k)` and sent at
+/// `frame_time(k) + sensor_tx_us`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Timing {
+    rate_hz: u64,
+    period_us: u64,
+    sensor_tx_us: u64,
+    command_tx_us: u64,
+}
+
+impl Timing {
+    fn new(baud: u32, rate_hz: u32) -> Result<Timing, RigSimError> {
+        let rate = u64::from(rate_hz.max(1));
+        let period_us = 1_000_000 / rate;
+        let sensor_tx_us = line_time_us(SENSOR_FRAME_LEN, baud);
+        if sensor_tx_us > period_us {
+            return Err(RigSimError::LineTooSlow {
+                baud,
+                rate: rate_hz,
+                len: SENSOR_FRAME_LEN,
+                frame_us: sensor_tx_us,
+                period_us,
+            });
+        }
+        Ok(Timing {
+            rate_hz: rate,
+            period_us,
+            sensor_tx_us,
+            command_tx_us: line_time_us(COMMAND_FRAME_LEN, baud),
+        })
+    }
+
+    /// Sampling time of slot `k`, us (exact for any rate, no drift).
+    fn frame_time(&self, k: u64) -> u64 {
+        k.saturating_mul(1_000_000) / self.rate_hz
+    }
+
+    /// When slot `k`'s last byte would leave the UART.
+    fn send_time(&self, k: u64) -> u64 {
+        self.frame_time(k) + self.sensor_tx_us
+    }
+
+    /// The latest slot whose send time is at or before `now`.
+    fn slot_at(&self, now: u64) -> u64 {
+        let t = now.saturating_sub(self.sensor_tx_us);
+        // frame_time(k) <= t  <=>  k * 1e6 / rate <= t  <=>  k <= ((t + 1) * rate - 1) / 1e6
+        ((t + 1) * self.rate_hz - 1) / 1_000_000
+    }
+}
+
+/// What the reader thread found on the line.
+#[derive(Debug, Clone, Copy)]
+enum RxEvent {
+    /// A valid command frame, to apply at rig time `due_us`.
+    Command {
+        due_us: u64,
+        header: Header,
+        body: CommandFrame,
+    },
+    /// A sensor frame (echo): ignored.
+    Echo,
+    /// A rejected run.
+    Rejected(DecodeError),
+}
+
+/// The reader thread: blocks on the master, stamps and decodes what arrives.
+struct ReaderCtx {
+    port: SerialPort,
+    clock: RigClock,
+    events: SyncSender<RxEvent>,
+    host: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    command_tx_us: u64,
+}
+
+impl ReaderCtx {
+    fn run(self) {
+        let mut decoder = Decoder::new();
+        let mut buf = [0u8; 512];
+        let mut last_error: Option<ErrorKind> = None;
+        while !self.stop.load(Ordering::Relaxed) {
+            match self.port.read(&mut buf) {
+                Ok(0) => self.no_host(&mut decoder),
+                Ok(n) => {
+                    self.host.store(true, Ordering::Relaxed);
+                    let arrival = self.clock.now_us();
+                    for &byte in buf.get(..n).unwrap_or_default() {
+                        let event = match decoder.feed(byte) {
+                            None => continue,
+                            Some(Ok(Frame::Command { header, body })) => RxEvent::Command {
+                                due_us: arrival + self.command_tx_us,
+                                header,
+                                body,
+                            },
+                            Some(Ok(Frame::Sensor { .. })) => RxEvent::Echo,
+                            Some(Err(e)) => RxEvent::Rejected(e),
+                        };
+                        if self.events.send(event).is_err() {
+                            return; // the main loop has ended
+                        }
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::TimedOut => {
+                    // A host holds the slave open, it is just quiet.
+                    self.host.store(true, Ordering::Relaxed);
+                }
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) if e.raw_os_error() == Some(libc::EIO) => self.no_host(&mut decoder),
+                Err(e) => {
+                    if last_error != Some(e.kind()) {
+                        warn!("reading the pty: {e}");
+                        last_error = Some(e.kind());
+                    }
+                    std::thread::sleep(NO_HOST_RETRY);
+                }
+            }
+        }
+    }
+
+    /// Every slave fd is closed: no host. Forget any partial frame and poll again soon.
+    fn no_host(&self, decoder: &mut Decoder) {
+        self.host.store(false, Ordering::Relaxed);
+        decoder.reset();
+        std::thread::sleep(NO_HOST_RETRY);
+    }
+}
+
+/// The main thread's state.
+struct SimLoop {
+    rig: Rig,
+    timing: Timing,
+    clock: RigClock,
+    master: SerialPort,
+    rx: Receiver<RxEvent>,
+    host: Arc<AtomicBool>,
+    /// The host state the main loop last acted on.
+    host_seen: bool,
+    /// Commands read but not yet applied, in arrival (= due) order.
+    pending: VecDeque<(u64, Header, CommandFrame)>,
+    /// Start the next write with a 0x00, ending whatever partial frame the host holds.
+    need_delimiter: bool,
+    /// The last write timed out: try the next ones without waiting until one succeeds.
+    stalled: bool,
+    summary: RigSimSummary,
+}
+
+impl SimLoop {
+    fn run(
+        &mut self,
+        bus: &Bus,
+        truth_pub: &vsj_bus::Publisher<SimTruth>,
+        ext_sub: &vsj_bus::Subscriber<ExternalTorque>,
+        health: &mut HealthReporter,
+    ) {
+        let mut k: u64 = 0;
+        loop {
+            // Sleep until slot k's send time.
+            let mut slept = false;
+            let mut now = self.clock.now_us();
+            while now < self.timing.send_time(k) {
+                if bus.sleep(Duration::from_micros(self.timing.send_time(k) - now)) == WaitOutcome::Interrupted {
+                    return;
+                }
+                slept = true;
+                now = self.clock.now_us();
+            }
+            if !slept && bus.shutdown_requested() {
+                return;
+            }
+            let late = now - self.timing.send_time(k);
+            if late > MAX_LATE_PERIODS * self.timing.period_us {
+                let newest = self.timing.slot_at(now);
+                debug!(
+                    "woke {late} us late: skipping {} frame slots ({k}..{newest})",
+                    newest - k
+                );
+                self.summary.overruns += newest - k;
+                k = newest;
+            }
+            self.drain_rx();
+            let frame_time = self.timing.frame_time(k);
+            self.apply_commands_until(frame_time);
+            self.rig.advance_to(frame_time);
+            if let Ok(Some(ext)) = ext_sub.latest() {
+                self.rig.set_external_torque(ext.tau_e);
+            }
+            let (header, body) = self.rig.sample();
+            self.summary.frames_sampled += 1;
+            if let Err(e) = truth_pub.publish(sim_truth(header.seq, &self.rig.truth())) {
+                debug!("sim-truth publish failed: {e}");
+            }
+            self.send_frame(&header, &body);
+            health.cycle();
+            k += 1;
+        }
+    }
+
+    /// Moves what the reader thread found into the pending queue.
+    fn drain_rx(&mut self) {
+        loop {
+            match self.rx.try_recv() {
+                Ok(RxEvent::Command { due_us, header, body }) => self.pending.push_back((due_us, header, body)),
+                Ok(RxEvent::Echo) => self.summary.echoes_ignored += 1,
+                Ok(RxEvent::Rejected(e)) => {
+                    debug!("rejected a received run: {e}");
+                    self.summary.rx_errors += 1;
+                    self.rig.note_rx_error();
+                }
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return,
+            }
+        }
+    }
+
+    /// Applies every pending command due at or before `t_us`, each at its own time.
+    fn apply_commands_until(&mut self, t_us: u64) {
+        while let Some(&(due, header, body)) = self.pending.front() {
+            if due > t_us {
+                break;
+            }
+            self.pending.pop_front();
+            self.rig.advance_to(due);
+            self.rig.receive_command(&header, &body);
+            self.summary.commands_applied += 1;
+        }
+    }
+
+    /// Encodes, maybe corrupts, and writes one sensor frame (if a host is there).
+    fn send_frame(&mut self, header: &Header, body: &vsj_wire::SensorFrame) {
+        let mut buf = [0u8; SENSOR_FRAME_LEN + 1];
+        let (lead, frame) = buf.split_at_mut(1);
+        let len = match vsj_wire::encode_sensor(header, body, frame) {
+            Ok(n) => n,
+            Err(e) => {
+                error!("cannot encode sensor frame {}: {e}", header.seq);
+                return;
+            }
+        };
+        if self.rig.corrupt_next() {
+            let rig = &mut self.rig;
+            if corrupt_one_data_byte(frame.get_mut(..len).unwrap_or_default(), |n| rig.random_index(n)).is_some() {
+                self.summary.corrupted_frames += 1;
+            }
+        }
+
+        let host = self.host.load(Ordering::Relaxed);
+        if host != self.host_seen {
+            self.host_seen = host;
+            if host {
+                info!("a host opened the pty");
+                self.summary.host_connects += 1;
+                self.need_delimiter = true;
+            } else {
+                info!("no host has the pty open: holding frames back");
+            }
+        }
+        if !host {
+            self.summary.frames_without_host += 1;
+            return;
+        }
+        lead[0] = 0;
+        let out = if self.need_delimiter {
+            buf.get(..=len)
+        } else {
+            buf.get(1..=len)
+        }
+        .unwrap_or_default();
+        match self.write_all(out) {
+            Ok(()) => {
+                self.summary.frames_sent += 1;
+                self.need_delimiter = false;
+                if self.stalled {
+                    self.stalled = false;
+                    self.set_write_timeout(WRITE_TIMEOUT);
+                    debug!("pty writable again");
+                }
+            }
+            Err((written, e)) => {
+                self.summary.dropped_frames += 1;
+                if written > 0 {
+                    // The host holds part of a frame: end it before the next one.
+                    self.need_delimiter = true;
+                }
+                if e.kind() == ErrorKind::TimedOut {
+                    if !self.stalled {
+                        self.stalled = true;
+                        self.set_write_timeout(Duration::ZERO);
+                        debug!("pty full (the host is not reading): dropping frames");
+                    }
+                } else if e.raw_os_error() == Some(libc::EIO) {
+                    // The host closed the slave between our check and the write.
+                    self.host.store(false, Ordering::Relaxed);
+                } else {
+                    warn!("writing sensor frame {}: {e}", header.seq);
+                }
+            }
+        }
+    }
+
+    /// Writes all of `bytes`; on failure returns how many went out.
+    fn write_all(&self, bytes: &[u8]) -> Result<(), (usize, std::io::Error)> {
+        let mut written = 0;
+        while written < bytes.len() {
+            match self.master.write(bytes.get(written..).unwrap_or_default()) {
+                Ok(0) => return Err((written, ErrorKind::WriteZero.into())),
+                Ok(n) => written += n,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err((written, e)),
+            }
+        }
+        Ok(())
+    }
+
+    fn set_write_timeout(&mut self, t: Duration) {
+        if let Err(e) = self.master.set_write_timeout(t) {
+            warn!("setting the pty write timeout: {e}");
+        }
+    }
+
+    /// Stops the reader thread and returns the summary.
+    fn finish(mut self, stop: &AtomicBool, reader: JoinHandle<()>) -> RigSimSummary {
+        stop.store(true, Ordering::Relaxed);
+        // Also unblocks a reader waiting for room in the queue: its send fails.
+        drop(self.rx);
+        if reader.join().is_err() {
+            error!("the serial reader thread panicked");
+        }
+        self.summary.rig_time_us = self.rig.now_us();
+        self.summary
+    }
+}
+
+/// The bus sample of the ground truth for sensor frame `seq`.
+fn sim_truth(seq: u32, t: &Truth) -> SimTruth {
+    let mut motors = 0;
+    if t.enabled_a {
+        motors |= SimTruth::MOTOR_A_ENABLED;
+    }
+    if t.enabled_b {
+        motors |= SimTruth::MOTOR_B_ENABLED;
+    }
+    SimTruth {
+        seq: u64::from(seq),
+        rig_time_us: t.time_us,
+        theta_j: t.state.theta_j,
+        omega_j: t.state.omega_j,
+        stiffness: t.stiffness,
+        damping: t.damping,
+        theta_a: t.state.theta_a,
+        theta_b: t.state.theta_b,
+        omega_a: t.state.omega_a,
+        omega_b: t.state.omega_b,
+        torque_a: t.torque_a,
+        torque_b: t.torque_b,
+        tau_e: t.tau_e,
+        motors_enabled: motors,
+        watchdog_tripped: u8::from(t.watchdog_tripped),
+        reserved: [0; 6],
+    }
+}
+
+/// Flips one COBS **data** byte of the encoded frame `frame` (code bytes and the 0x00
+/// delimiter are left alone, so the framing survives and the receiver sees a CRC error)
+/// to another non-zero value. `random(n)` must return an index below `n`. Returns the
+/// position changed, or `None` if the frame has no data byte.
+pub fn corrupt_one_data_byte(frame: &mut [u8], mut random: impl FnMut(usize) -> usize) -> Option<usize> {
+    // Walk the blocks: a code byte c is followed by c - 1 data bytes.
+    let data_positions = |frame: &[u8]| {
+        let mut positions = Vec::with_capacity(frame.len());
+        let mut i = 0;
+        while let Some(&code) = frame.get(i) {
+            if code == 0 {
+                break; // the delimiter
+            }
+            let end = (i + usize::from(code)).min(frame.len());
+            positions.extend(i + 1..end);
+            i = end;
+        }
+        positions
+    };
+    let positions = data_positions(frame);
+    if positions.is_empty() {
+        return None;
+    }
+    let pos = *positions.get(random(positions.len()).min(positions.len() - 1))?;
+    let byte = frame.get_mut(pos)?;
+    // Another value in 1..=255: shift by 1..=254 within the 255 non-zero values.
+    let shift = 1 + random(254).min(253);
+    let old = usize::from(*byte - 1);
+    *byte = u8::try_from((old + shift) % 255 + 1).ok()?;
+    Some(pos)
+}
+
+/// The symlink `link` -> the slave device, removed on drop if it still points there.
+struct LinkGuard {
+    link: PathBuf,
+    target: PathBuf,
+}
+
+impl LinkGuard {
+    /// Makes `link` point to `target` atomically (temporary symlink, then rename), so a
+    /// reader never sees a missing or half-made link, and a stale one is replaced.
+    fn install(link: &Path, target: &Path) -> Result<LinkGuard, RigSimError> {
+        if let Some(dir) = link.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| RigSimError::RuntimeDir {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
+        let link_error = |source| RigSimError::Link {
+            link: link.to_path_buf(),
+            target: target.to_path_buf(),
+            source,
+        };
+        let mut tmp_name = link.file_name().unwrap_or_default().to_os_string();
+        tmp_name.push(format!(".tmp{}", std::process::id()));
+        let tmp = link.with_file_name(tmp_name);
+        let _ = std::fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(target, &tmp).map_err(link_error)?;
+        if let Err(e) = std::fs::rename(&tmp, link) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(link_error(e));
+        }
+        Ok(LinkGuard {
+            link: link.to_path_buf(),
+            target: target.to_path_buf(),
+        })
+    }
+}
+
+impl Drop for LinkGuard {
+    fn drop(&mut self) {
+        match std::fs::read_link(&self.link) {
+            Ok(t) if t == self.target => {
+                if let Err(e) = std::fs::remove_file(&self.link) {
+                    warn!("cannot remove {}: {e}", self.link.display());
+                }
+            }
+            Ok(t) => info!(
+                "{} now points to {} (another simulator?): left in place",
+                self.link.display(),
+                t.display()
+            ),
+            Err(_) => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vsj_wire::{StatusFlags, decode_frame};
+
+    fn sample_frame() -> [u8; SENSOR_FRAME_LEN] {
+        let header = Header::sensor(1000, 1_000_000);
+        let body = vsj_wire::SensorFrame {
+            encoder_a: 12_345,
+            encoder_b: -6_789,
+            force_a_raw: 2_048,
+            force_b_raw: 1_990,
+            joint_raw: 8_192,
+            status: StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED,
+            last_command_seq: 998,
+        };
+        let mut out = [0u8; SENSOR_FRAME_LEN];
+        let n = vsj_wire::encode_sensor(&header, &body, &mut out).expect("fits");
+        assert_eq!(n, SENSOR_FRAME_LEN);
+        out
+    }
+
+    /// Positions of the code bytes of the protocol.md worked example.
+    fn code_positions(frame: &[u8]) -> Vec<usize> {
+        let mut codes = Vec::new();
+        let mut i = 0;
+        while frame[i] != 0 {
+            codes.push(i);
+            i += usize::from(frame[i]);
+        }
+        codes
+    }
+
+    #[test]
+    fn every_data_byte_flip_is_a_crc_error_and_codes_are_never_touched() {
+        let clean = sample_frame();
+        let codes = code_positions(&clean);
+        let data_count = SENSOR_FRAME_LEN - 1 - codes.len();
+        for pick in 0..data_count {
+            for shift in [0, 1, 100, 253] {
+                let mut f = clean;
+                let mut calls = 0;
+                let pos = corrupt_one_data_byte(&mut f, |n| {
+                    calls += 1;
+                    if calls == 1 {
+                        assert_eq!(n, data_count);
+                        pick
+                    } else {
+                        assert_eq!(n, 254);
+                        shift
+                    }
+                })
+                .expect("has data bytes");
+                assert!(!codes.contains(&pos), "position {pos} is a code byte");
+                assert_ne!(f[pos], clean[pos]);
+                assert_ne!(f[pos], 0);
+                let changed: Vec<usize> = (0..f.len()).filter(|&i| f[i] != clean[i]).collect();
+                assert_eq!(changed, [pos]);
+                assert!(
+                    matches!(decode_frame(&f), Err(DecodeError::Crc { .. })),
+                    "flip at {pos} by {shift}: {:?}",
+                    decode_frame(&f)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn corrupting_reaches_every_data_byte_and_value() {
+        let clean = sample_frame();
+        let mut seen = std::collections::BTreeSet::new();
+        for v in 0..255usize {
+            let mut f = clean;
+            let pos = corrupt_one_data_byte(&mut f, |n| if n == 254 { v % 254 } else { 0 }).expect("data");
+            seen.insert(f[pos]);
+        }
+        assert!(!seen.contains(&0));
+        assert!(!seen.contains(&clean[1]));
+        assert_eq!(seen.len(), 254, "every other non-zero value is reachable");
+        assert!(corrupt_one_data_byte(&mut [0x01, 0x00], |_| 0).is_none());
+    }
+
+    #[test]
+    fn line_times_and_the_schedule() {
+        assert_eq!(line_time_us(46, 4_000_000), 115);
+        assert_eq!(line_time_us(34, 4_000_000), 85);
+        assert_eq!(line_time_us(46, 921_600), 500);
+        let t = Timing::new(4_000_000, 1000).expect("fast enough");
+        assert_eq!((t.period_us, t.sensor_tx_us, t.command_tx_us), (1000, 115, 85));
+        assert_eq!(t.send_time(3), 3115);
+        assert_eq!(t.slot_at(3115), 3);
+        assert_eq!(t.slot_at(3114), 2);
+        assert_eq!(t.slot_at(0), 0);
+        let t3 = Timing::new(4_000_000, 3000).expect("fast enough");
+        for now in 0..20_000 {
+            let k = t3.slot_at(now);
+            assert!(t3.send_time(k) <= now || k == 0, "now {now} k {k}");
+            assert!(t3.send_time(k + 1) > now, "now {now} k {k}");
+        }
+        assert!(matches!(
+            Timing::new(115_200, 1000),
+            Err(RigSimError::LineTooSlow { frame_us: 3994, .. })
+        ));
+    }
+}
