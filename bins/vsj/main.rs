@@ -6,7 +6,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod echo;
 mod model_cmd;
+mod status;
+mod up;
 
 /// Run, inspect and model a variable-stiffness joint driven by two twisted-string actuators.
 ///
@@ -21,6 +24,10 @@ struct Cli {
     /// Print one JSON object instead of text.
     #[arg(long, global = true)]
     json: bool,
+    /// Instance: isolates one stack's shared memory, logs and processes from another's
+    /// [env: VSJ_INSTANCE] [default: default].
+    #[arg(long, global = true, value_name = "NAME")]
+    instance: Option<String>,
     #[command(subcommand)]
     command: Command,
 }
@@ -37,6 +44,18 @@ enum Command {
     /// Write figures.
     #[command(subcommand)]
     Plot(model_cmd::PlotCommand),
+    /// Start the process set of a launch file, supervise it until Ctrl-C, stop it in order.
+    Up(up::UpArgs),
+    /// One snapshot of the running stack: sensors, I/O link, processes, simulator truth.
+    Status,
+    /// Print the samples of one topic as they arrive, one line each.
+    Echo(echo::EchoArgs),
+}
+
+/// The instance from `--instance`, else `$VSJ_INSTANCE`, else `default`.
+fn instance(arg: &Option<String>) -> anyhow::Result<vsj_bus::Instance> {
+    use anyhow::Context as _;
+    vsj_bus::Instance::from_env_or(arg.as_deref()).context("--instance")
 }
 
 fn main() -> ExitCode {
@@ -45,7 +64,9 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_env("VSJ_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-        .with_writer(std::io::stderr)
+        // Log lines clear `vsj up`'s live status line first (a no-op otherwise).
+        .with_writer(up::LogWriter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let out = args::Output { json: cli.json };
@@ -55,6 +76,9 @@ fn main() -> ExitCode {
         Command::Invert(a) => model_cmd::invert(&rig, &a, out),
         Command::Envelope(a) => model_cmd::envelope(&rig, &a, out),
         Command::Plot(c) => model_cmd::plot(&rig, &c, out),
+        Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
+        Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
+        Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -6,14 +6,17 @@ use crate::bus::{Bus, Subscriber};
 use crate::error::{PortError, ReceiveError, WaitError};
 use crate::topic::Topic;
 use crate::types::{
-    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth,
-    StiffnessEstimate, TorqueCommand,
+    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample, SetpointStatus,
+    SimTruth, StiffnessEstimate, TorqueCommand,
 };
 use crate::wait::Waiter;
 
 macro_rules! any_topic {
     ($($topic:ident($ty:ty)),* $(,)?) => {
         /// A sample of any topic.
+        // The process table (~1 KB) is much larger than the rest; boxing it would cost
+        // `Copy`, and tools handle one sample at a time.
+        #[allow(clippy::large_enum_variant)]
         #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
         #[serde(tag = "topic", content = "sample", rename_all = "kebab-case")]
         pub enum AnySample {
@@ -107,4 +110,5 @@ any_topic! {
     SimTruth(SimTruth),
     Health(Health),
     ExternalTorque(ExternalTorque),
+    Processes(ProcessTable),
 }

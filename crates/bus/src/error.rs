@@ -38,13 +38,14 @@ pub enum InstanceError {
 
 /// An unknown topic name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "unknown topic {input:?}; known topics: sensors, torque, reference, setpoint, \
-     setpoint-status, stiffness, io-status, sim-truth, health"
-)]
+#[error("unknown topic {input:?}; known topics: {}", known_topics())]
 pub struct ParseTopicError {
     /// What was given.
     pub input: String,
+}
+
+fn known_topics() -> String {
+    Topic::ALL.map(Topic::as_str).join(", ")
 }
 
 /// Opening the bus ([`Bus::open`](crate::Bus::open)) failed.

@@ -8,8 +8,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::error::{InstanceError, ParseTopicError};
 use crate::types::{
-    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, SensorSample, SetpointStatus, SimTruth,
-    StiffnessEstimate, TorqueCommand,
+    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample, SetpointStatus,
+    SimTruth, StiffnessEstimate, TorqueCommand,
 };
 
 /// A publish-subscribe topic of the vsj process set. Each topic has exactly one
@@ -37,11 +37,13 @@ pub enum Topic {
     Health,
     /// [`ExternalTorque`], experiments -> vsj-rig-sim.
     ExternalTorque,
+    /// [`ProcessTable`], the launcher (`vsj up`) -> `vsj status`, dash.
+    Processes,
 }
 
 impl Topic {
     /// Every topic, in a stable order.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::Sensors,
         Topic::Torque,
         Topic::Reference,
@@ -52,6 +54,7 @@ impl Topic {
         Topic::SimTruth,
         Topic::Health,
         Topic::ExternalTorque,
+        Topic::Processes,
     ];
 
     /// The short name used on the command line (`vsj echo sensors`) and in the
@@ -69,6 +72,7 @@ impl Topic {
             Topic::SimTruth => "sim-truth",
             Topic::Health => "health",
             Topic::ExternalTorque => "external-torque",
+            Topic::Processes => "processes",
         }
     }
 
@@ -102,7 +106,9 @@ impl Topic {
                 max_publishers: 8,
                 ..Qos::STATE
             },
-            Topic::SetpointStatus | Topic::IoStatus | Topic::ExternalTorque => Qos {
+            // Processes: only the launcher publishes; a late `vsj status` gets the last
+            // table (history 1).
+            Topic::SetpointStatus | Topic::IoStatus | Topic::ExternalTorque | Topic::Processes => Qos {
                 max_publishers: 4,
                 ..Qos::STATE
             },
@@ -269,6 +275,7 @@ message! {
     SimTruth => SimTruth,
     Health => Health,
     ExternalTorque => ExternalTorque,
+    ProcessTable => Processes,
 }
 
 /// Name of an isolated vsj instance: `[A-Za-z0-9-]{1,32}`.
@@ -427,6 +434,7 @@ mod tests {
         assert_eq!(Topic::Setpoint.qos().history_size, 1);
         assert_eq!(Topic::IoStatus.qos().history_size, 1);
         assert_eq!(Topic::SetpointStatus.qos().history_size, 1);
+        assert_eq!(Topic::Processes.qos().history_size, 1);
     }
 
     #[test]
@@ -442,6 +450,7 @@ mod tests {
             SimTruth::TOPIC,
             Health::TOPIC,
             ExternalTorque::TOPIC,
+            ProcessTable::TOPIC,
         ];
         let mut sorted = topics.to_vec();
         sorted.sort();

@@ -48,6 +48,9 @@ pub struct SensorSample {
     pub torque_a: f64,
     /// Torque vsj-io sent to motor B in the previous cycle, N m.
     pub torque_b: f64,
+    /// The controller vsj-io obeys in this cycle (0: none yet). A standby controller
+    /// sees here when it has become active.
+    pub controller_id: u64,
     /// Rig status bits exactly as the firmware sent them (defined by `vsj-wire`).
     pub rig_flags: u32,
     /// vsj-io state bits when the sample was published: [`SensorSample::HOLD_ACTIVE`],
@@ -496,11 +499,264 @@ pub struct ExternalTorque {
     pub tau_e: f64,
 }
 
+/// Longest process name in a [`ProcessEntry`], bytes.
+pub const PROCESS_NAME_LEN: usize = 32;
+
+/// One supervised process in the launcher's [`ProcessTable`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ProcessEntryV1")]
+pub struct ProcessEntry {
+    /// The process's name in the launch file, UTF-8, NUL-padded; use
+    /// [`ProcessEntry::name_str`] / [`ProcessEntry::set_name`]. Serialized as a string.
+    #[serde(with = "name_bytes")]
+    pub name: [u8; PROCESS_NAME_LEN],
+    /// Operating-system process id of the running child; 0 while none runs.
+    pub pid: u32,
+    /// Restarts since the launcher started (not counting the first start).
+    pub restarts: u32,
+    /// How the last run ended: the exit code if [`ProcessEntry::last_exit_kind`] is
+    /// [`ProcessEntry::EXIT_CODE`], the signal number if it is
+    /// [`ProcessEntry::EXIT_SIGNAL`], else 0.
+    pub last_exit: i32,
+    /// [`ProcessEntry::STARTING`], [`ProcessEntry::RUNNING`],
+    /// [`ProcessEntry::RESTARTING`], [`ProcessEntry::STOPPING`],
+    /// [`ProcessEntry::STOPPED`], [`ProcessEntry::FAILED`] or [`ProcessEntry::PENDING`].
+    pub state: u8,
+    /// What the process is for: [`ProcessEntry::ROLE_OTHER`], [`ProcessEntry::ROLE_SIM`],
+    /// [`ProcessEntry::ROLE_IO`], [`ProcessEntry::ROLE_CONTROLLER`],
+    /// [`ProcessEntry::ROLE_ESTIMATOR`] or [`ProcessEntry::ROLE_TOOL`].
+    pub role: u8,
+    /// [`ProcessEntry::EXIT_NONE`] (has not exited yet), [`ProcessEntry::EXIT_CODE`] or
+    /// [`ProcessEntry::EXIT_SIGNAL`].
+    pub last_exit_kind: u8,
+    /// The [`Health::state`] last reported by the running child (matched by pid), or
+    /// [`ProcessEntry::NO_HEALTH`] if it has reported none.
+    pub health: u8,
+    /// `CLOCK_MONOTONIC` when the running child was started, ns (0 while none runs).
+    pub started_ns: u64,
+}
+
+impl ProcessEntry {
+    /// `state`: started, not ready yet.
+    pub const STARTING: u8 = 0;
+    /// `state`: ready and running.
+    pub const RUNNING: u8 = 1;
+    /// `state`: exited; waiting out the back-off before it is started again.
+    pub const RESTARTING: u8 = 2;
+    /// `state`: asked to stop (SIGTERM sent), not gone yet.
+    pub const STOPPING: u8 = 3;
+    /// `state`: not running, and not going to be restarted (shutdown, or a clean exit
+    /// its restart policy does not restart).
+    pub const STOPPED: u8 = 4;
+    /// `state`: given up on (too many restarts within the window, or it failed and its
+    /// policy does not restart it); the rest of the stack runs on without it.
+    pub const FAILED: u8 = 5;
+    /// `state`: not started yet (waiting for the processes it starts after).
+    pub const PENDING: u8 = 6;
+
+    /// `role`: anything else.
+    pub const ROLE_OTHER: u8 = 0;
+    /// `role`: the rig simulator.
+    pub const ROLE_SIM: u8 = 1;
+    /// `role`: the serial I/O bridge (vsj-io).
+    pub const ROLE_IO: u8 = 2;
+    /// `role`: a controller (sends torque commands).
+    pub const ROLE_CONTROLLER: u8 = 3;
+    /// `role`: an estimator.
+    pub const ROLE_ESTIMATOR: u8 = 4;
+    /// `role`: a tool or an auxiliary process (inverter, logger, dashboard).
+    pub const ROLE_TOOL: u8 = 5;
+
+    /// `last_exit_kind`: the process has not exited yet.
+    pub const EXIT_NONE: u8 = 0;
+    /// `last_exit_kind`: it exited with the code in `last_exit`.
+    pub const EXIT_CODE: u8 = 1;
+    /// `last_exit_kind`: it was killed by the signal in `last_exit`.
+    pub const EXIT_SIGNAL: u8 = 2;
+
+    /// `health`: no health sample seen from the running child.
+    pub const NO_HEALTH: u8 = 0xff;
+
+    /// Stores `name`, truncated to at most 32 bytes at a character boundary.
+    pub fn set_name(&mut self, name: &str) {
+        self.name = name_to_bytes(name);
+    }
+
+    /// The name up to the first NUL (the valid UTF-8 prefix of a foreign writer's bytes).
+    #[must_use]
+    pub fn name_str(&self) -> &str {
+        name_from_bytes(&self.name)
+    }
+
+    /// A short name for a `state`, for logs and the CLI.
+    #[must_use]
+    pub fn state_name(state: u8) -> &'static str {
+        match state {
+            Self::STARTING => "starting",
+            Self::RUNNING => "running",
+            Self::RESTARTING => "restarting",
+            Self::STOPPING => "stopping",
+            Self::STOPPED => "stopped",
+            Self::FAILED => "failed",
+            Self::PENDING => "pending",
+            _ => "unknown",
+        }
+    }
+
+    /// A short name for a `role`, for logs and the CLI (the spelling of the launch
+    /// file's `role` key).
+    #[must_use]
+    pub fn role_name(role: u8) -> &'static str {
+        match role {
+            Self::ROLE_OTHER => "other",
+            Self::ROLE_SIM => "sim",
+            Self::ROLE_IO => "io",
+            Self::ROLE_CONTROLLER => "controller",
+            Self::ROLE_ESTIMATOR => "estimator",
+            Self::ROLE_TOOL => "tool",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Most processes a [`ProcessTable`] holds.
+pub const MAX_PROCESSES: usize = 16;
+
+/// The launcher's view of the processes it supervises, on
+/// [`Topic::Processes`](crate::Topic::Processes): published twice a second and on every
+/// change, for `vsj status` and the dashboard.
+///
+/// Serialized (JSON, `vsj echo processes`) as
+/// `{stamp_ns, launcher_pid, processes: [ProcessEntry; count]}`: only the used entries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ProcessTableV1")]
+#[serde(into = "ProcessTableSerde", try_from = "ProcessTableSerde")]
+pub struct ProcessTable {
+    /// `CLOCK_MONOTONIC` when published, ns.
+    pub stamp_ns: u64,
+    /// Operating-system process id of the launcher (`vsj up`).
+    pub launcher_pid: u32,
+    /// Entries in use, at the front of `entries` (at most [`MAX_PROCESSES`]).
+    pub count: u32,
+    /// The processes, in start order; entries from `count` on are zero.
+    pub entries: [ProcessEntry; MAX_PROCESSES],
+}
+
+impl ProcessTable {
+    /// The used entries.
+    #[must_use]
+    pub fn processes(&self) -> &[ProcessEntry] {
+        let n = usize::try_from(self.count).unwrap_or(MAX_PROCESSES).min(MAX_PROCESSES);
+        &self.entries[..n]
+    }
+
+    /// Appends `entry`; returns false (and changes nothing) if the table is full.
+    pub fn push(&mut self, entry: ProcessEntry) -> bool {
+        let n = self.processes().len();
+        if n >= MAX_PROCESSES {
+            return false;
+        }
+        self.entries[n] = entry;
+        self.count = u32::try_from(n + 1).unwrap_or(u32::MAX);
+        true
+    }
+
+    /// The entry called `name`, if any.
+    #[must_use]
+    pub fn find(&self, name: &str) -> Option<&ProcessEntry> {
+        self.processes().iter().find(|e| e.name_str() == name)
+    }
+}
+
+/// The serialized shape of a [`ProcessTable`]: only the used entries.
+#[derive(Serialize, Deserialize)]
+struct ProcessTableSerde {
+    stamp_ns: u64,
+    launcher_pid: u32,
+    processes: Vec<ProcessEntry>,
+}
+
+impl From<ProcessTable> for ProcessTableSerde {
+    fn from(t: ProcessTable) -> Self {
+        Self {
+            stamp_ns: t.stamp_ns,
+            launcher_pid: t.launcher_pid,
+            processes: t.processes().to_vec(),
+        }
+    }
+}
+
+impl TryFrom<ProcessTableSerde> for ProcessTable {
+    type Error = String;
+
+    fn try_from(s: ProcessTableSerde) -> Result<Self, Self::Error> {
+        if s.processes.len() > MAX_PROCESSES {
+            return Err(format!(
+                "{} processes, a process table holds at most {MAX_PROCESSES}",
+                s.processes.len()
+            ));
+        }
+        let mut table = ProcessTable {
+            stamp_ns: s.stamp_ns,
+            launcher_pid: s.launcher_pid,
+            ..ProcessTable::default()
+        };
+        for e in s.processes {
+            table.push(e);
+        }
+        Ok(table)
+    }
+}
+
+/// `name` as NUL-padded bytes, truncated to 32 bytes at a character boundary.
+fn name_to_bytes(name: &str) -> [u8; PROCESS_NAME_LEN] {
+    let mut end = name.len().min(PROCESS_NAME_LEN);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    let mut bytes = [0; PROCESS_NAME_LEN];
+    bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+    bytes
+}
+
+/// The name in NUL-padded `bytes`: up to the first NUL, valid UTF-8 prefix only.
+fn name_from_bytes(bytes: &[u8]) -> &str {
+    let len = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    let bytes = &bytes[..len];
+    match std::str::from_utf8(bytes) {
+        Ok(s) => s,
+        Err(e) => std::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or_default(),
+    }
+}
+
+/// Serde for a NUL-padded name field: a string.
+mod name_bytes {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    use super::{PROCESS_NAME_LEN, name_from_bytes, name_to_bytes};
+
+    pub(super) fn serialize<S: Serializer>(bytes: &[u8; PROCESS_NAME_LEN], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(name_from_bytes(bytes))
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[u8; PROCESS_NAME_LEN], D::Error> {
+        let name = String::deserialize(d)?;
+        if name.len() > PROCESS_NAME_LEN {
+            return Err(serde::de::Error::custom(format!(
+                "name {name:?} is longer than {PROCESS_NAME_LEN} bytes"
+            )));
+        }
+        Ok(name_to_bytes(&name))
+    }
+}
+
 // Layout guards: if one of these fails, a field was added, removed or resized.
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
     use core::mem::size_of;
-    assert!(size_of::<SensorSample>() == 112);
+    assert!(size_of::<SensorSample>() == 120);
     assert!(size_of::<TorqueCommand>() == 40);
     assert!(size_of::<MotorReference>() == 72);
     assert!(size_of::<ExternalTorque>() == 16);
@@ -512,6 +768,8 @@ const _: () = {
     assert!(size_of::<Health>() == 64);
     assert!(size_of::<ActivateRequest>() == 16);
     assert!(size_of::<ActivateResponse>() == 24);
+    assert!(size_of::<ProcessEntry>() == 56);
+    assert!(size_of::<ProcessTable>() == 912);
 };
 
 #[cfg(test)]
@@ -548,5 +806,28 @@ mod tests {
         // implementing it wrongly is unsafe; calling it just returns a &'static str.
         let name = unsafe { <SensorSample as ZeroCopySend>::type_name() };
         assert_eq!(name, "vsj::SensorSampleV1");
+    }
+    #[test]
+    fn process_table_push_and_find() {
+        let mut table = ProcessTable {
+            launcher_pid: 7,
+            ..ProcessTable::default()
+        };
+        let mut e = ProcessEntry {
+            pid: 42,
+            state: ProcessEntry::RUNNING,
+            health: ProcessEntry::NO_HEALTH,
+            ..ProcessEntry::default()
+        };
+        e.set_name("rig-sim");
+        assert!(table.push(e));
+        assert_eq!(table.find("rig-sim").map(|e| e.pid), Some(42));
+        assert!(table.find("io").is_none());
+
+        for _ in 1..MAX_PROCESSES {
+            assert!(table.push(e));
+        }
+        assert!(!table.push(e), "a full table refuses more entries");
+        assert_eq!(table.processes().len(), MAX_PROCESSES);
     }
 }

@@ -66,6 +66,7 @@ fn sensor(seq: u64) -> SensorSample {
         omega_j: 0.01,
         torque_a: 0.2,
         torque_b: -0.1,
+        controller_id: 0,
         rig_flags: 0x5,
         io_flags: SensorSample::MOTORS_ENABLED,
     }

@@ -182,6 +182,20 @@ impl SetpointTracker {
         Ok(angles)
     }
 
+    /// Take over a joint that is already held taut (the inverter restarted under a running
+    /// stack): keep the motors where they are, and take the current joint angle and
+    /// stiffness as the accepted setpoint, instead of moving to the initial one.
+    pub fn resume(&mut self, measured: MotorAngles, theta_j: f64) {
+        let stiffness = self.exact.joint.stiffness(measured.theta_a, measured.theta_b, theta_j);
+        self.accepted = JointTarget {
+            theta_j,
+            stiffness,
+            tau_e: 0.0,
+        };
+        self.current = Some((measured, None));
+        self.transition = None;
+    }
+
     /// The reference at rig time `now_us`, starting (the first time) from the measured
     /// motor angles. Returns `(angles, omega_a, omega_b)`.
     pub fn reference(&mut self, now_us: u64, measured: MotorAngles) -> (MotorAngles, f64, f64) {
@@ -312,11 +326,26 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
         };
         if !started {
             started = true;
-            tracing::info!(
-                "starting from the measured motor angles ({:.1}, {:.1}) rad",
-                s.theta_a,
-                s.theta_b
-            );
+            let held = s.has_io_flag(SensorSample::MOTORS_ENABLED)
+                && s.force_a > cfg.min_tension_n.max(1.0)
+                && s.force_b > cfg.min_tension_n.max(1.0);
+            if held {
+                tracker.resume(measured, s.theta_j);
+                let acc = tracker.accepted();
+                tracing::info!(
+                    "resuming a held joint: {:.2} deg, {:.3} N m/rad, motors at ({:.2}, {:.2}) rad",
+                    acc.theta_j.to_degrees(),
+                    acc.stiffness,
+                    s.theta_a,
+                    s.theta_b
+                );
+            } else {
+                tracing::info!(
+                    "starting from the measured motor angles ({:.1}, {:.1}) rad",
+                    s.theta_a,
+                    s.theta_b
+                );
+            }
         }
         let (angles, wa, wb) = tracker.reference(now_us, measured);
         // Feed-forward: the static load torque at the reference (eq. 6 at p of theta_j ref,

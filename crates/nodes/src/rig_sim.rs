@@ -283,6 +283,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         if slack { "" } else { " (timer slack unchanged)" },
     );
 
+    let rig = Rig::new(&rig_params, &sim);
     let clock = RigClock::start();
     let stop = Arc::new(AtomicBool::new(false));
     let host = Arc::new(AtomicBool::new(false));
@@ -303,7 +304,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     };
 
     let mut sim_loop = SimLoop {
-        rig: Rig::new(&rig_params, &sim),
+        rig,
         timing,
         clock,
         master,

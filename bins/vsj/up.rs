@@ -1,0 +1,251 @@
+//! `vsj up`: start the stack of a launch file, supervise it, stop it in order.
+
+use std::fmt::Write as _;
+use std::io::{IsTerminal as _, Write as _};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use clap::Args;
+use serde::Serialize;
+use vsj_bus::{Instance, IoStatus, ProcessEntry, ProcessTable, SensorSample, Subscriber};
+use vsj_launch::{LaunchConfig, LaunchOptions, Launcher};
+
+use crate::args::{Output, resolve_config};
+
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Launch file: which processes to start, in which order, how to restart them.
+    #[arg(long, value_name = "FILE", default_value = "config/launch.toml")]
+    launch: PathBuf,
+    /// No live status line (for services, scripts and tests): logs go to stderr, and a
+    /// plain status line to stdout when a process changes state and every 10 s.
+    #[arg(long)]
+    headless: bool,
+}
+
+/// How often the live status line is redrawn.
+const REFRESH: Duration = Duration::from_millis(500);
+/// How often the plain status line is printed when nothing changes.
+const PLAIN_PERIOD: Duration = Duration::from_secs(10);
+
+/// Set while a live status line is on the terminal: log lines clear it first.
+static LIVE_LINE: AtomicBool = AtomicBool::new(false);
+
+/// The log writer of `vsj`: stderr, first clearing `vsj up`'s live status line (it is
+/// redrawn at the next refresh).
+pub struct LogWriter;
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for LogWriter {
+    type Writer = ClearingStderr;
+
+    fn make_writer(&'a self) -> Self::Writer {
+        ClearingStderr { cleared: false }
+    }
+}
+
+/// See [`LogWriter`].
+pub struct ClearingStderr {
+    cleared: bool,
+}
+
+impl std::io::Write for ClearingStderr {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let mut err = std::io::stderr().lock();
+        if !self.cleared && LIVE_LINE.load(Ordering::Relaxed) {
+            self.cleared = true;
+            // The live line is on stdout; both go to the same terminal.
+            let mut out = std::io::stdout().lock();
+            let _ = out.write_all(b"\r\x1b[2K");
+            let _ = out.flush();
+        }
+        err.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}
+
+pub fn up(rig: &Path, instance: &Instance, args: &UpArgs, out: Output) -> anyhow::Result<()> {
+    let launch_file = resolve_config(&args.launch);
+    let config = LaunchConfig::load(&launch_file)?;
+    let exe = std::env::current_exe().context("cannot find the vsj executable")?;
+    let bin_dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    let launch_dir = launch_file
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let options = LaunchOptions::new(bin_dir, rig, launch_dir);
+    let mut launcher = Launcher::new(&config, instance, options)?;
+
+    let live = !args.headless && !out.json && std::io::stdout().is_terminal();
+    let mut view = StatusView::new(&launcher, live, out.json)?;
+    let result = launcher.run(|l| {
+        view.tick(l);
+        ControlFlow::Continue(())
+    });
+    view.finish(&launcher);
+    if let Err(e) = &result
+        && let Some(log) = e.log_file()
+    {
+        let tail = vsj_launch::log_tail(log, 12);
+        if !tail.is_empty() {
+            eprintln!("last lines of {}:", log.display());
+            for line in tail {
+                eprintln!("  {line}");
+            }
+        }
+    }
+    result?;
+    Ok(())
+}
+
+/// The foreground status: a live line on a terminal, plain lines otherwise.
+struct StatusView {
+    sensors: Subscriber<SensorSample>,
+    io: Subscriber<IoStatus>,
+    last_sensor: Option<SensorSample>,
+    last_io: Option<IoStatus>,
+    live: bool,
+    json: bool,
+    last_draw: Option<Instant>,
+    last_states: Vec<(String, u8, u32)>,
+}
+
+#[derive(Serialize)]
+struct UpLine<'a> {
+    processes: Vec<ProcLine<'a>>,
+    seq: Option<u64>,
+    rate_hz: Option<f64>,
+    hold: Option<bool>,
+    deadline_misses: Option<u64>,
+}
+
+#[derive(Serialize)]
+struct ProcLine<'a> {
+    name: &'a str,
+    state: &'static str,
+    pid: u32,
+    restarts: u32,
+}
+
+impl StatusView {
+    fn new(launcher: &Launcher, live: bool, json: bool) -> anyhow::Result<Self> {
+        let bus = launcher.bus();
+        Ok(Self {
+            // Only the newest sample matters here.
+            sensors: bus.subscriber_with_buffer::<SensorSample>(1)?,
+            io: bus.subscriber_with_buffer::<IoStatus>(1)?,
+            last_sensor: None,
+            last_io: None,
+            live,
+            json,
+            last_draw: None,
+            last_states: Vec::new(),
+        })
+    }
+
+    fn tick(&mut self, launcher: &Launcher) {
+        let now = Instant::now();
+        let table = launcher.table();
+        let states: Vec<(String, u8, u32)> = table
+            .processes()
+            .iter()
+            .map(|e| (e.name_str().to_owned(), e.state, e.restarts))
+            .collect();
+        let changed = states != self.last_states;
+        let period = if self.live { REFRESH } else { PLAIN_PERIOD };
+        let due = self.last_draw.is_none_or(|t| now.duration_since(t) >= period);
+        if !(due || (changed && !self.live)) {
+            return;
+        }
+        self.last_states = states;
+        self.last_draw = Some(now);
+        if let Ok(Some(s)) = self.sensors.latest() {
+            self.last_sensor = Some(s);
+        }
+        if let Ok(Some(s)) = self.io.latest() {
+            self.last_io = Some(s);
+        }
+        let mut stdout = std::io::stdout().lock();
+        let result = if self.json {
+            writeln!(stdout, "{}", self.json_line(&table))
+        } else if self.live {
+            LIVE_LINE.store(true, Ordering::Relaxed);
+            write!(stdout, "\r\x1b[2K{}", self.text_line(&table)).and_then(|()| stdout.flush())
+        } else {
+            writeln!(stdout, "{}", self.text_line(&table))
+        };
+        // stdout closed (a pipe whose reader went away): keep supervising silently.
+        if result.is_err() {
+            self.json = false;
+            self.live = false;
+        }
+    }
+
+    fn finish(&mut self, launcher: &Launcher) {
+        if self.live {
+            LIVE_LINE.store(false, Ordering::Relaxed);
+            let mut stdout = std::io::stdout().lock();
+            let _ = writeln!(stdout, "\r\x1b[2K{}", self.text_line(&launcher.table()));
+        }
+    }
+
+    fn text_line(&self, table: &ProcessTable) -> String {
+        let mut line = String::new();
+        for (i, e) in table.processes().iter().enumerate() {
+            if i > 0 {
+                line.push_str(" | ");
+            }
+            let state = ProcessEntry::state_name(e.state);
+            let state = if e.state == ProcessEntry::FAILED {
+                "FAILED"
+            } else {
+                state
+            };
+            let _ = write!(line, "{} {state}", e.name_str());
+            if e.restarts > 0 {
+                let _ = write!(line, " (restarts {})", e.restarts);
+            }
+        }
+        match self.last_sensor {
+            Some(s) => {
+                let _ = write!(line, " | seq {}", s.seq);
+            }
+            None => line.push_str(" | seq -"),
+        }
+        if let Some(io) = self.last_io {
+            let _ = write!(
+                line,
+                " | {:.0} Hz | hold {} | misses {}",
+                io.rate_hz,
+                if io.hold_active != 0 { "ON" } else { "off" },
+                io.deadline_misses
+            );
+        }
+        line
+    }
+
+    fn json_line(&self, table: &ProcessTable) -> String {
+        let line = UpLine {
+            processes: table
+                .processes()
+                .iter()
+                .map(|e| ProcLine {
+                    name: e.name_str(),
+                    state: ProcessEntry::state_name(e.state),
+                    pid: e.pid,
+                    restarts: e.restarts,
+                })
+                .collect(),
+            seq: self.last_sensor.map(|s| s.seq),
+            rate_hz: self.last_io.map(|s| s.rate_hz),
+            hold: self.last_io.map(|s| s.hold_active != 0),
+            deadline_misses: self.last_io.map(|s| s.deadline_misses),
+        };
+        serde_json::to_string(&line).unwrap_or_default()
+    }
+}

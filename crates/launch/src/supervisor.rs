@@ -1,0 +1,1074 @@
+//! The launcher: starts the processes of a [`LaunchConfig`] in dependency order,
+//! supervises and restarts them, publishes the [`ProcessTable`], and stops them in
+//! reverse order.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{self, Write as _};
+use std::ops::ControlFlow;
+use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use tracing::{debug, error, info, warn};
+use vsj_bus::{
+    Bus, Health, INSTANCE_ENV, Instance, NodeLiveness, ProcessEntry, ProcessTable, Publisher, Subscriber, WaitOutcome,
+    monotonic_ns,
+};
+
+use crate::config::{LaunchConfig, ProcessSpec, Ready, expand};
+use crate::policy::{Backoff, RestartBudget, RestartDecision};
+use crate::signal::{Signal, is_alive, prepare_child, send_signal, signal_name};
+
+/// The iceoryx2 node name of the launcher (`vsj up`); also the name of its
+/// [`Health`]. Two launchers of one instance are refused.
+pub const LAUNCHER_NODE: &str = "vsj-up";
+
+/// How often the launcher publishes the [`ProcessTable`] (and at once on a change).
+pub const TABLE_PERIOD: Duration = Duration::from_millis(500);
+
+/// Where a process's output goes: `<runtime dir>/logs/<name>.log`.
+#[must_use]
+pub fn log_file(instance: &Instance, process: &str) -> PathBuf {
+    instance.runtime_dir().join("logs").join(format!("{process}.log"))
+}
+
+/// The last `n` lines of `file` (empty if it cannot be read), for error reports.
+#[must_use]
+pub fn log_tail(file: &Path, n: usize) -> Vec<String> {
+    let Ok(text) = std::fs::read(file) else {
+        return Vec::new();
+    };
+    // Only the end matters; a long log is not read as a whole string.
+    let start = text.len().saturating_sub(64 * 1024);
+    let text = String::from_utf8_lossy(&text[start..]);
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..]
+        .iter()
+        .map(|l| (*l).to_owned())
+        .collect()
+}
+
+/// Why the launcher could not start or run the stack.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The run-time or log directory, or the launcher's lock file, could not be made.
+    #[error("cannot prepare {path}")]
+    Prepare {
+        /// The file or directory.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: io::Error,
+    },
+    /// Another launcher runs the same instance.
+    #[error(
+        "a launcher (`vsj up`{}) already runs instance {instance}; stop it first, or use another --instance",
+        pid.map(|p| format!(", pid {p}")).unwrap_or_default()
+    )]
+    AlreadyRunning {
+        /// The instance.
+        instance: Instance,
+        /// The other launcher's pid, if known.
+        pid: Option<u32>,
+    },
+    /// The bus could not be opened, or a port made.
+    #[error("cannot {what} on the bus of instance {instance}")]
+    Bus {
+        /// The instance.
+        instance: Instance,
+        /// What was being done.
+        what: &'static str,
+        /// The bus error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A placeholder in a process's command line could not be expanded.
+    #[error("process {process}: {reason}")]
+    Expand {
+        /// The process.
+        process: String,
+        /// Why.
+        reason: String,
+    },
+    /// A process's program was not found.
+    #[error("process {process}: program {bin:?} not found (looked at {})", display_paths(.searched))]
+    NotFound {
+        /// The process.
+        process: String,
+        /// The `bin` of the launch file.
+        bin: String,
+        /// Where the launcher looked.
+        searched: Vec<PathBuf>,
+    },
+    /// A process could not be spawned.
+    #[error("process {process}: cannot start {}", program.display())]
+    Spawn {
+        /// The process.
+        process: String,
+        /// The program.
+        program: PathBuf,
+        /// The OS error.
+        #[source]
+        source: io::Error,
+    },
+    /// A process did not become ready in time on the first start.
+    #[error(
+        "process {process} was not ready within {timeout_ms} ms ({what}); see its log {}",
+        log.display()
+    )]
+    NotReady {
+        /// The process.
+        process: String,
+        /// The timeout.
+        timeout_ms: u64,
+        /// What was awaited.
+        what: &'static str,
+        /// Its log file.
+        log: PathBuf,
+    },
+    /// A process exited before it became ready on the first start.
+    #[error("process {process} exited while starting ({status}); see its log {}", log.display())]
+    ExitedWhileStarting {
+        /// The process.
+        process: String,
+        /// How it ended.
+        status: String,
+        /// Its log file.
+        log: PathBuf,
+    },
+    /// A process cannot start because one it starts after has failed.
+    #[error("process {process} cannot start: {dependency}, which it starts after, has failed")]
+    DependencyFailed {
+        /// The process.
+        process: String,
+        /// The failed dependency.
+        dependency: String,
+    },
+}
+
+impl LaunchError {
+    /// The log file of the process this error is about, if there is one.
+    #[must_use]
+    pub fn log_file(&self) -> Option<&Path> {
+        match self {
+            LaunchError::NotReady { log, .. } | LaunchError::ExitedWhileStarting { log, .. } => Some(log),
+            _ => None,
+        }
+    }
+
+    fn bus(instance: &Instance, what: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        LaunchError::Bus {
+            instance: instance.clone(),
+            what,
+            source: Box::new(e),
+        }
+    }
+}
+
+fn display_paths(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Settings of a [`Launcher`] that do not come from the launch file.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// Where bare `bin` names are looked up first: the directory of the running `vsj`.
+    pub bin_dir: PathBuf,
+    /// The value of `{rig}`.
+    pub rig_file: PathBuf,
+    /// The value of `{launch_dir}`: the launch file's directory.
+    pub launch_dir: PathBuf,
+    /// How often children are polled for exits and readiness.
+    pub poll_period: Duration,
+}
+
+impl LaunchOptions {
+    /// Options for programs in `bin_dir`, with polling every 25 ms.
+    #[must_use]
+    pub fn new(bin_dir: impl Into<PathBuf>, rig_file: impl Into<PathBuf>, launch_dir: impl Into<PathBuf>) -> Self {
+        Self {
+            bin_dir: bin_dir.into(),
+            rig_file: rig_file.into(),
+            launch_dir: launch_dir.into(),
+            poll_period: Duration::from_millis(25),
+        }
+    }
+}
+
+/// Whether the stack is coming up, up, or going down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Processes are being started one after the other.
+    Starting,
+    /// Every process has been started and became ready once.
+    Running,
+    /// Shutting down, or shut down.
+    Stopping,
+}
+
+#[derive(Debug)]
+struct Proc {
+    spec: ProcessSpec,
+    program: PathBuf,
+    args: Vec<String>,
+    env: Vec<(String, String)>,
+    log: PathBuf,
+    state: u8,
+    child: Option<Child>,
+    started: Option<Instant>,
+    started_ns: u64,
+    restart_at: Option<Instant>,
+    restarts: u32,
+    budget: RestartBudget,
+    last_exit: Option<ExitStatus>,
+    health: Option<u8>,
+    ever_ready: bool,
+}
+
+impl Proc {
+    fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    fn entry(&self) -> ProcessEntry {
+        let (kind, code) = match self.last_exit {
+            None => (ProcessEntry::EXIT_NONE, 0),
+            Some(s) => match (s.code(), s.signal()) {
+                (Some(c), _) => (ProcessEntry::EXIT_CODE, c),
+                (None, Some(sig)) => (ProcessEntry::EXIT_SIGNAL, sig),
+                (None, None) => (ProcessEntry::EXIT_NONE, 0),
+            },
+        };
+        let mut e = ProcessEntry {
+            pid: self.pid(),
+            restarts: self.restarts,
+            last_exit: code,
+            state: self.state,
+            role: self.spec.role.code(),
+            last_exit_kind: kind,
+            health: self.health.unwrap_or(ProcessEntry::NO_HEALTH),
+            started_ns: if self.child.is_some() { self.started_ns } else { 0 },
+            ..ProcessEntry::default()
+        };
+        e.set_name(&self.spec.name);
+        e
+    }
+}
+
+/// How a process ended, for logs and errors: `exit status 1`, `killed by SIGKILL`.
+#[must_use]
+pub fn describe_exit(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit status {code}"),
+        (None, Some(sig)) => format!("killed by {}", signal_name(sig)),
+        (None, None) => format!("{status}"),
+    }
+}
+
+fn is_ready_health(state: u8) -> bool {
+    matches!(state, Health::RUNNING | Health::STANDBY | Health::ACTIVE)
+}
+
+/// Starts, supervises and stops one instance's process set.
+///
+/// ```no_run
+/// use std::ops::ControlFlow;
+/// use std::path::Path;
+/// use vsj_bus::Instance;
+/// use vsj_launch::{LaunchConfig, LaunchOptions, Launcher};
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let config = LaunchConfig::load(Path::new("config/launch.toml"))?;
+/// let instance = Instance::from_env_or(None)?;
+/// let options = LaunchOptions::new("target/release", "config/rig.toml", "config");
+/// let mut launcher = Launcher::new(&config, &instance, options)?;
+/// // Until Ctrl-C / SIGTERM; then the stack is stopped in reverse order.
+/// launcher.run(|_| ControlFlow::Continue(()))?;
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug)]
+pub struct Launcher {
+    instance: Instance,
+    procs: Vec<Proc>,
+    phase: Phase,
+    poll_period: Duration,
+    last_publish: Option<Instant>,
+    changed: bool,
+    started_at: Instant,
+    steps: u64,
+    health_sub: Subscriber<Health>,
+    health_pub: Publisher<Health>,
+    table_pub: Publisher<ProcessTable>,
+    // Dropped last: the bus node outlives its ports; the lock outlives the node.
+    bus: Bus,
+    _lock: File,
+}
+
+impl Launcher {
+    /// Prepares a stack: takes the instance's launcher lock (refusing if another
+    /// launcher runs it), cleans up what a killed stack left behind, opens the bus and
+    /// resolves every program. Starts nothing yet.
+    ///
+    /// # Errors
+    /// [`LaunchError`] if another launcher runs the instance, a program is missing, a
+    /// placeholder is unknown, or the bus cannot be opened.
+    pub fn new(config: &LaunchConfig, instance: &Instance, options: LaunchOptions) -> Result<Self, LaunchError> {
+        let runtime = instance.runtime_dir();
+        let log_dir = runtime.join("logs");
+        std::fs::create_dir_all(&log_dir).map_err(|source| LaunchError::Prepare {
+            path: log_dir.clone(),
+            source,
+        })?;
+        let lock = take_lock(instance, &runtime.join("up.lock"))?;
+
+        // The lock is authoritative; the node list also catches a launcher that runs
+        // with another run-time directory (and names its pid).
+        let nodes = vsj_bus::list_nodes(instance).unwrap_or_default();
+        if let Some(other) = nodes
+            .iter()
+            .find(|n| n.state == NodeLiveness::Alive && n.name == LAUNCHER_NODE)
+        {
+            return Err(LaunchError::AlreadyRunning {
+                instance: instance.clone(),
+                pid: other.pid,
+            });
+        }
+        let others: Vec<String> = nodes
+            .iter()
+            .filter(|n| n.state == NodeLiveness::Alive)
+            .map(|n| format!("{} (pid {})", n.name, n.pid.map_or("?".into(), |p| p.to_string())))
+            .collect();
+        if !others.is_empty() {
+            warn!(
+                "instance {instance} already has live processes that this launcher did not start: {}; \
+                 they may conflict with the stack",
+                others.join(", ")
+            );
+        }
+        match vsj_bus::cleanup_dead_nodes(instance) {
+            Ok(0) => debug!("no dead nodes in instance {instance}"),
+            Ok(n) => info!("cleaned up {n} dead node(s) left in instance {instance} by an earlier stack"),
+            Err(e) => warn!("cannot clean up dead nodes of instance {instance}: {e}"),
+        }
+
+        let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+        let vars: BTreeMap<String, String> = [
+            ("instance", instance.to_string()),
+            ("runtime_dir", runtime.display().to_string()),
+            ("rig", absolute(&options.rig_file).display().to_string()),
+            ("launch_dir", absolute(&options.launch_dir).display().to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+
+        let mut procs = Vec::new();
+        for spec in config.in_start_order() {
+            let expand_for = |s: &str| {
+                expand(s, &vars).map_err(|reason| LaunchError::Expand {
+                    process: spec.name.clone(),
+                    reason,
+                })
+            };
+            let bin = expand_for(&spec.bin)?;
+            let program = resolve_program(&bin, &options.bin_dir).map_err(|searched| LaunchError::NotFound {
+                process: spec.name.clone(),
+                bin: bin.clone(),
+                searched,
+            })?;
+            let args = spec.args.iter().map(|a| expand_for(a)).collect::<Result<_, _>>()?;
+            let env = spec
+                .env
+                .iter()
+                .map(|(k, v)| Ok((k.clone(), expand_for(v)?)))
+                .collect::<Result<_, LaunchError>>()?;
+            procs.push(Proc {
+                program,
+                args,
+                env,
+                log: log_file(instance, &spec.name),
+                state: ProcessEntry::PENDING,
+                child: None,
+                started: None,
+                started_ns: 0,
+                restart_at: None,
+                restarts: 0,
+                budget: RestartBudget::new(
+                    spec.max_restarts,
+                    spec.restart_window(),
+                    Backoff::from_ms(spec.backoff_ms),
+                ),
+                last_exit: None,
+                health: None,
+                ever_ready: false,
+                spec: spec.clone(),
+            });
+        }
+
+        let bus = Bus::open(instance, LAUNCHER_NODE).map_err(|e| LaunchError::bus(instance, "open the node", e))?;
+        // Subscribe to health before any child exists, so no first report is missed.
+        let health_sub = bus
+            .subscriber::<Health>()
+            .map_err(|e| LaunchError::bus(instance, "subscribe to health", e))?;
+        let health_pub = bus
+            .publisher::<Health>()
+            .map_err(|e| LaunchError::bus(instance, "publish health", e))?;
+        let table_pub = bus
+            .publisher::<ProcessTable>()
+            .map_err(|e| LaunchError::bus(instance, "publish the process table", e))?;
+
+        Ok(Self {
+            instance: instance.clone(),
+            procs,
+            phase: Phase::Starting,
+            poll_period: options.poll_period,
+            last_publish: None,
+            changed: true,
+            started_at: Instant::now(),
+            steps: 0,
+            health_sub,
+            health_pub,
+            table_pub,
+            bus,
+            _lock: lock,
+        })
+    }
+
+    /// The instance.
+    #[must_use]
+    pub fn instance(&self) -> &Instance {
+        &self.instance
+    }
+
+    /// The launcher's bus (to subscribe to the stack's topics from the same thread).
+    #[must_use]
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    /// Where the stack is.
+    #[must_use]
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The process table as it would be published now.
+    #[must_use]
+    pub fn table(&self) -> ProcessTable {
+        let mut table = ProcessTable {
+            stamp_ns: monotonic_ns(),
+            launcher_pid: std::process::id(),
+            ..ProcessTable::default()
+        };
+        for p in &self.procs {
+            table.push(p.entry());
+        }
+        table
+    }
+
+    /// Starts the stack and supervises it until SIGINT/SIGTERM arrives or `tick`
+    /// (called after every poll, about every 25 ms) returns `Break`; then stops it in
+    /// reverse start order. A Ctrl-C while starting stops what was started and
+    /// returns `Ok`.
+    ///
+    /// # Errors
+    /// [`LaunchError`] if a process cannot be started or does not become ready on its
+    /// first start; what was started is stopped before returning.
+    pub fn run(&mut self, mut tick: impl FnMut(&Launcher) -> ControlFlow<()>) -> Result<(), LaunchError> {
+        let result = self.supervise(&mut tick);
+        self.shutdown();
+        result
+    }
+
+    fn supervise(&mut self, tick: &mut impl FnMut(&Launcher) -> ControlFlow<()>) -> Result<(), LaunchError> {
+        info!(
+            "starting instance {} ({} processes; logs in {})",
+            self.instance,
+            self.procs.len(),
+            self.instance.runtime_dir().join("logs").display()
+        );
+        loop {
+            if self.bus.shutdown_requested() {
+                info!("shutdown requested");
+                return Ok(());
+            }
+            self.step(Instant::now())?;
+            if tick(self).is_break() {
+                info!("stop requested");
+                return Ok(());
+            }
+            if self.bus.sleep(self.poll_period) == WaitOutcome::Interrupted {
+                info!("shutdown requested");
+                return Ok(());
+            }
+        }
+    }
+
+    /// One supervision step at `now`: reads health, reaps exited children and
+    /// restarts them per policy, checks readiness, starts the next process while the
+    /// stack comes up, and publishes the table when due.
+    ///
+    /// # Errors
+    /// [`LaunchError`] for a failure on a process's first start.
+    pub fn step(&mut self, now: Instant) -> Result<(), LaunchError> {
+        self.steps += 1;
+        self.read_health();
+        for i in 0..self.procs.len() {
+            self.reap(i, now)?;
+        }
+        for i in 0..self.procs.len() {
+            self.check_ready(i, now)?;
+        }
+        for i in 0..self.procs.len() {
+            let p = &self.procs[i];
+            if p.state == ProcessEntry::RESTARTING && p.restart_at.is_some_and(|t| now >= t) {
+                self.procs[i].restarts += 1;
+                if let Err(e) = self.spawn(i, now) {
+                    error!("{e}");
+                    self.after_exit(i, None, now)?;
+                }
+            }
+        }
+        if self.phase == Phase::Starting {
+            self.start_next(now)?;
+        }
+        self.publish_if_due(now);
+        Ok(())
+    }
+
+    /// Stops every process in reverse start order (SIGTERM, then SIGKILL after its
+    /// `stop_timeout_ms`), cleans up dead nodes and publishes the final table.
+    pub fn shutdown(&mut self) {
+        let running = self.procs.iter().any(|p| p.child.is_some());
+        if self.phase == Phase::Stopping && !running {
+            return;
+        }
+        self.phase = Phase::Stopping;
+        if running {
+            info!("stopping instance {}", self.instance);
+        }
+        for i in (0..self.procs.len()).rev() {
+            self.stop(i);
+        }
+        match self.bus.cleanup_dead_nodes() {
+            0 => {}
+            n => info!("cleaned up {n} dead node(s)"),
+        }
+        self.changed = true;
+        self.publish_if_due(Instant::now());
+        info!("instance {} stopped", self.instance);
+    }
+
+    fn read_health(&mut self) {
+        let procs = &mut self.procs;
+        let mut changed = false;
+        let result = self.health_sub.drain(|h| {
+            if let Some(p) = procs.iter_mut().find(|p| p.child.is_some() && p.pid() == h.pid)
+                && p.health != Some(h.state)
+            {
+                debug!(
+                    "{}: health {} ({})",
+                    p.spec.name,
+                    Health::state_name(h.state),
+                    h.name_str()
+                );
+                p.health = Some(h.state);
+                changed = true;
+            }
+        });
+        if let Err(e) = result {
+            debug!("reading health: {e}");
+        }
+        self.changed |= changed;
+    }
+
+    fn reap(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
+        let p = &mut self.procs[i];
+        let Some(child) = p.child.as_mut() else {
+            return Ok(());
+        };
+        match child.try_wait() {
+            Ok(None) => Ok(()),
+            Ok(Some(status)) => self.after_exit(i, Some(status), now),
+            Err(e) => {
+                // Should not happen for our own child; treat it as gone.
+                warn!("{}: cannot poll pid {}: {e}", p.spec.name, child.id());
+                self.after_exit(i, None, now)
+            }
+        }
+    }
+
+    /// Bookkeeping after process `i` ended with `status` (None: it could not be
+    /// started or polled).
+    fn after_exit(&mut self, i: usize, status: Option<ExitStatus>, now: Instant) -> Result<(), LaunchError> {
+        let phase = self.phase;
+        let p = &mut self.procs[i];
+        let pid = p.pid();
+        p.child = None;
+        p.health = None;
+        p.last_exit = status;
+        self.changed = true;
+        let what = status.map_or_else(|| "could not be started".to_owned(), describe_exit);
+        let success = status.is_some_and(|s| s.success());
+        // A killed process leaves its iceoryx2 resources; free its port slots before
+        // a new one starts.
+        let cleaned = self.bus.cleanup_dead_nodes();
+        if cleaned > 0 {
+            debug!("cleaned up {cleaned} dead node(s) after {} exited", p.spec.name);
+        }
+        if phase == Phase::Starting && !p.ever_ready {
+            p.state = ProcessEntry::FAILED;
+            return Err(LaunchError::ExitedWhileStarting {
+                process: p.spec.name.clone(),
+                status: what,
+                log: p.log.clone(),
+            });
+        }
+        if !p.spec.restart.restarts(success) {
+            if success {
+                p.state = ProcessEntry::STOPPED;
+                info!(
+                    "{} (pid {pid}) exited ({what}); restart policy {:?}: not restarted",
+                    p.spec.name, p.spec.restart
+                );
+            } else {
+                p.state = ProcessEntry::FAILED;
+                error!(
+                    "{} (pid {pid}) FAILED ({what}); restart policy {:?}: not restarted; \
+                     the stack runs on without it; see its log {}",
+                    p.spec.name,
+                    p.spec.restart,
+                    p.log.display()
+                );
+            }
+            return Ok(());
+        }
+        match p.budget.on_exit(now) {
+            RestartDecision::Restart { attempt, delay } => {
+                p.state = ProcessEntry::RESTARTING;
+                p.restart_at = Some(now + delay);
+                warn!(
+                    "{} (pid {pid}) exited ({what}); restarting in {} ms (restart {attempt} of at most {} \
+                     within {} s); log {}",
+                    p.spec.name,
+                    delay.as_millis(),
+                    p.spec.max_restarts,
+                    p.spec.restart_window_s,
+                    p.log.display()
+                );
+            }
+            RestartDecision::GiveUp { restarts_in_window } => {
+                p.state = ProcessEntry::FAILED;
+                error!(
+                    "{} (pid {pid}) exited ({what}) after {restarts_in_window} restart(s) within {} s: \
+                     giving up, it is FAILED; the stack runs on without it; see its log {}",
+                    p.spec.name,
+                    p.spec.restart_window_s,
+                    p.log.display()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn check_ready(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
+        let p = &mut self.procs[i];
+        if p.state != ProcessEntry::STARTING || p.child.is_none() {
+            return Ok(());
+        }
+        let ready = match p.spec.ready {
+            Ready::Started => true,
+            Ready::Health => p.health.is_some_and(is_ready_health),
+        };
+        let since = p.started.map_or(Duration::ZERO, |t| now.saturating_duration_since(t));
+        if ready {
+            p.state = ProcessEntry::RUNNING;
+            p.ever_ready = true;
+            self.changed = true;
+            info!("{} is ready (pid {}, {} ms)", p.spec.name, p.pid(), since.as_millis());
+            return Ok(());
+        }
+        if since < p.spec.ready_timeout() {
+            return Ok(());
+        }
+        let what = match p.spec.ready {
+            Ready::Health => "a health report running, standby or active from its pid",
+            Ready::Started => "started",
+        };
+        if self.phase == Phase::Starting && !p.ever_ready {
+            p.state = ProcessEntry::FAILED;
+            return Err(LaunchError::NotReady {
+                process: p.spec.name.clone(),
+                timeout_ms: p.spec.ready_timeout_ms,
+                what,
+                log: p.log.clone(),
+            });
+        }
+        error!(
+            "{} (pid {}) was not ready within {} ms after a restart ({what}); stopping it; see its log {}",
+            p.spec.name,
+            p.pid(),
+            p.spec.ready_timeout_ms,
+            p.log.display()
+        );
+        let status = self.terminate(i);
+        self.after_exit(i, status, now)
+    }
+
+    fn start_next(&mut self, now: Instant) -> Result<(), LaunchError> {
+        if self.procs.iter().any(|p| p.state == ProcessEntry::STARTING) {
+            return Ok(());
+        }
+        let Some(i) = self.procs.iter().position(|p| p.state == ProcessEntry::PENDING) else {
+            self.phase = Phase::Running;
+            info!(
+                "instance {} is up: {} process(es) in {} ms",
+                self.instance,
+                self.procs.len(),
+                self.started_at.elapsed().as_millis()
+            );
+            return Ok(());
+        };
+        for dep in &self.procs[i].spec.after {
+            let Some(d) = self.procs.iter().find(|p| p.spec.name == *dep) else {
+                continue;
+            };
+            match d.state {
+                ProcessEntry::RUNNING => {}
+                ProcessEntry::FAILED | ProcessEntry::STOPPED => {
+                    return Err(LaunchError::DependencyFailed {
+                        process: self.procs[i].spec.name.clone(),
+                        dependency: dep.clone(),
+                    });
+                }
+                // Restarting: wait until it is back.
+                _ => return Ok(()),
+            }
+        }
+        self.spawn(i, now)
+    }
+
+    fn spawn(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
+        let instance = self.instance.clone();
+        let p = &mut self.procs[i];
+        let (name, program) = (p.spec.name.clone(), p.program.clone());
+        let spawn_error = |source| LaunchError::Spawn {
+            process: name.clone(),
+            program: program.clone(),
+            source,
+        };
+        let mut log = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&p.log)
+            .map_err(|source| LaunchError::Prepare {
+                path: p.log.clone(),
+                source,
+            })?;
+        let command_line = std::iter::once(p.program.display().to_string())
+            .chain(p.args.iter().cloned())
+            .collect::<Vec<_>>()
+            .join(" ");
+        // Best effort: a log header that cannot be written must not stop the process.
+        let _ = writeln!(
+            log,
+            "--- {} vsj up (instance {instance}): starting {}: {command_line}",
+            utc_timestamp(),
+            p.spec.name
+        );
+        let stdout = log.try_clone().map_err(spawn_error)?;
+        let mut command = Command::new(&p.program);
+        command
+            .args(&p.args)
+            .envs(p.env.iter().map(|(k, v)| (k, v)))
+            .env(INSTANCE_ENV, instance.as_str())
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .stderr(log)
+            // Its own process group: a Ctrl-C in the terminal reaches only the
+            // launcher, which then stops the stack in order.
+            .process_group(0);
+        prepare_child(&mut command);
+        let child = command.spawn().map_err(spawn_error)?;
+        info!(
+            "started {} (pid {}): {command_line}; log {}",
+            p.spec.name,
+            child.id(),
+            p.log.display()
+        );
+        p.child = Some(child);
+        p.state = ProcessEntry::STARTING;
+        p.started = Some(now);
+        p.started_ns = monotonic_ns();
+        p.restart_at = None;
+        p.health = None;
+        self.changed = true;
+        // Publish at once: `vsj status` and tests see the new pid.
+        self.publish_if_due(now);
+        Ok(())
+    }
+
+    /// SIGTERM, wait up to the stop timeout, SIGKILL; returns how it ended.
+    fn terminate(&mut self, i: usize) -> Option<ExitStatus> {
+        let p = &mut self.procs[i];
+        let child = p.child.as_mut()?;
+        let pid = child.id();
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        let t0 = Instant::now();
+        if let Err(e) = send_signal(pid, Signal::Term) {
+            warn!("{}: cannot send SIGTERM to pid {pid}: {e}", p.spec.name);
+        }
+        let timeout = p.spec.stop_timeout();
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => {
+                    info!(
+                        "stopped {} (pid {pid}, {}) in {} ms",
+                        p.spec.name,
+                        describe_exit(status),
+                        t0.elapsed().as_millis()
+                    );
+                    return Some(status);
+                }
+                Ok(None) if t0.elapsed() < timeout => std::thread::sleep(Duration::from_millis(5)),
+                Ok(None) => break,
+                Err(e) => {
+                    warn!("{}: cannot poll pid {pid}: {e}", p.spec.name);
+                    break;
+                }
+            }
+        }
+        warn!(
+            "{} (pid {pid}) did not exit within {} ms of SIGTERM: sending SIGKILL",
+            p.spec.name, p.spec.stop_timeout_ms
+        );
+        if let Err(e) = send_signal(pid, Signal::Kill)
+            && is_alive(pid)
+        {
+            error!("{}: cannot kill pid {pid}: {e}", p.spec.name);
+        }
+        child.wait().ok()
+    }
+
+    fn stop(&mut self, i: usize) {
+        let p = &mut self.procs[i];
+        match p.state {
+            ProcessEntry::PENDING | ProcessEntry::RESTARTING => {
+                p.state = ProcessEntry::STOPPED;
+                self.changed = true;
+            }
+            _ if p.child.is_some() => {
+                p.state = ProcessEntry::STOPPING;
+                self.changed = true;
+                self.publish_if_due(Instant::now());
+                let status = self.terminate(i);
+                let p = &mut self.procs[i];
+                p.child = None;
+                p.health = None;
+                p.last_exit = status;
+                p.state = ProcessEntry::STOPPED;
+                self.changed = true;
+                self.publish_if_due(Instant::now());
+            }
+            _ => {}
+        }
+    }
+
+    fn publish_if_due(&mut self, now: Instant) {
+        let due = self.changed
+            || self
+                .last_publish
+                .is_none_or(|t| now.saturating_duration_since(t) >= TABLE_PERIOD);
+        if !due {
+            return;
+        }
+        if let Err(e) = self.table_pub.publish_and_notify(self.table()) {
+            debug!("publishing the process table: {e}");
+        }
+        let mut health = Health::new(
+            LAUNCHER_NODE,
+            if self.phase == Phase::Stopping {
+                Health::STOPPING
+            } else if self.phase == Phase::Starting {
+                Health::STARTING
+            } else {
+                Health::RUNNING
+            },
+        );
+        health.cycles = self.steps;
+        if let Err(e) = self.health_pub.publish(health) {
+            debug!("publishing health: {e}");
+        }
+        self.last_publish = Some(now);
+        self.changed = false;
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        // Never leave children behind, even on a panic or an early return.
+        self.shutdown();
+    }
+}
+
+/// Opens and locks `<runtime dir>/up.lock`; the lock is held as long as the file is
+/// open and released by the kernel when the launcher dies, however it dies.
+fn take_lock(instance: &Instance, path: &Path) -> Result<File, LaunchError> {
+    let prepare = |source| LaunchError::Prepare {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(path)
+        .map_err(prepare)?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let pid = std::fs::read_to_string(path).ok().and_then(|s| s.trim().parse().ok());
+            return Err(LaunchError::AlreadyRunning {
+                instance: instance.clone(),
+                pid,
+            });
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(prepare(e)),
+    }
+    file.set_len(0).map_err(prepare)?;
+    writeln!(file, "{}", std::process::id()).map_err(prepare)?;
+    Ok(file)
+}
+
+/// A bare name in `bin_dir`, then on `$PATH`; a name with a `/` as a path. On failure,
+/// the places looked at.
+fn resolve_program(bin: &str, bin_dir: &Path) -> Result<PathBuf, Vec<PathBuf>> {
+    let is_program = |p: &Path| p.is_file();
+    if bin.contains('/') {
+        let p = PathBuf::from(bin);
+        return if is_program(&p) { Ok(p) } else { Err(vec![p]) };
+    }
+    let mut searched = vec![bin_dir.join(bin)];
+    if let Some(path) = std::env::var_os("PATH") {
+        searched.extend(std::env::split_paths(&path).map(|d| d.join(bin)));
+    }
+    match searched.iter().find(|p| is_program(p)) {
+        Some(p) => Ok(p.clone()),
+        None => {
+            // Name the directory of vsj and only the fact that PATH was searched.
+            searched.truncate(1);
+            searched.push(PathBuf::from("$PATH"));
+            Err(searched)
+        }
+    }
+}
+
+/// Now as `YYYY-MM-DDTHH:MM:SSZ` (UTC), for log headers.
+fn utc_timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (y, m, d) = civil_from_days(i64::try_from(days).unwrap_or(0));
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = u32::try_from(doy - (153 * mp + 2) / 5 + 1).unwrap_or(1);
+    let m = u32::try_from(if mp < 10 { mp + 3 } else { mp - 9 }).unwrap_or(1);
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+        assert_eq!(civil_from_days(20_806), (2026, 12, 19));
+        assert_eq!(utc_timestamp().len(), "2026-12-14T17:30:00Z".len());
+    }
+
+    #[test]
+    fn programs_resolve_in_bin_dir_then_path() {
+        let dir = std::env::temp_dir();
+        assert!(resolve_program("sh", &dir).is_ok_and(|p| p.ends_with("sh")));
+        let missing = resolve_program("vsj-no-such-program", Path::new("/nonexistent")).unwrap_err();
+        assert_eq!(
+            missing,
+            [
+                PathBuf::from("/nonexistent/vsj-no-such-program"),
+                PathBuf::from("$PATH")
+            ]
+        );
+        assert!(resolve_program("/bin/sh", &dir).is_ok());
+        assert!(resolve_program("./nope/x", &dir).is_err());
+    }
+
+    #[test]
+    fn exits_are_described() {
+        assert_eq!(describe_exit(ExitStatus::from_raw(0)), "exit status 0");
+        assert_eq!(describe_exit(ExitStatus::from_raw(2 << 8)), "exit status 2");
+        assert_eq!(describe_exit(ExitStatus::from_raw(9)), "killed by SIGKILL");
+    }
+
+    #[test]
+    fn published_table_serializes_used_entries_with_string_names() {
+        let mut table = ProcessTable {
+            launcher_pid: 7,
+            ..ProcessTable::default()
+        };
+        let mut e = ProcessEntry {
+            pid: 42,
+            state: ProcessEntry::RUNNING,
+            role: crate::Role::Io.code(),
+            health: ProcessEntry::NO_HEALTH,
+            ..ProcessEntry::default()
+        };
+        e.set_name("io");
+        assert!(table.push(e));
+        let json = serde_json::to_value(table).unwrap();
+        assert_eq!(json["launcher_pid"], 7);
+        assert_eq!(json["processes"].as_array().map(Vec::len), Some(1));
+        assert_eq!(json["processes"][0]["name"], "io");
+        assert_eq!(json["processes"][0]["role"], ProcessEntry::ROLE_IO);
+        let back: ProcessTable = serde_json::from_value(json).unwrap();
+        assert_eq!(back, table);
+        assert_eq!(ProcessEntry::role_name(back.entries[0].role), "io");
+    }
+
+    #[test]
+    fn log_tail_returns_last_lines() {
+        let file = std::env::temp_dir().join(format!("vsj-launch-tail-{}.log", std::process::id()));
+        std::fs::write(&file, "a\nb\nc\n").unwrap();
+        assert_eq!(log_tail(&file, 2), ["b", "c"]);
+        assert_eq!(log_tail(&file, 10), ["a", "b", "c"]);
+        std::fs::remove_file(&file).unwrap();
+        assert!(log_tail(&file, 2).is_empty());
+    }
+}

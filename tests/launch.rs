@@ -1,0 +1,508 @@
+//! End to end: `vsj up` supervising real processes in an isolated instance each.
+//!
+//! - The shipped launch file: the real `vsj-rig-sim` and `vsj-io` come up, data flows
+//!   (`vsj status`, `vsj echo`), a `kill -9`ed vsj-io is restarted, and Ctrl-C (SIGINT)
+//!   stops everything and leaves no dead iceoryx2 nodes.
+//! - Small shell processes: reverse-order shutdown, SIGKILL after the stop timeout, a
+//!   second launcher refused, start failures reported with the log file, and children
+//!   stopped when the launcher itself is killed.
+//!
+//! `vsj up` runs in its own process group; a guard kills that group (by pgid) and the
+//! children it knows of (by pid, after checking their `VSJ_INSTANCE`) on drop, pass or
+//! fail, and removes the instance's files. Timeouts are generous; nothing is timed.
+
+use std::io::Write as _;
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use vsj_bus::{Instance, NodeLiveness};
+use vsj_launch::{Signal, is_alive, send_signal};
+
+const VSJ: &str = env!("CARGO_BIN_EXE_vsj");
+
+fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(name)
+}
+
+/// Whether `pid` is gone: no such process, or a zombie nobody has reaped yet (an
+/// orphan whose reaper is slow).
+fn gone(pid: u32) -> bool {
+    if !is_alive(pid) {
+        return true;
+    }
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| s.rsplit(')').next().map(|rest| rest.trim_start().starts_with('Z')))
+        .unwrap_or(true)
+}
+
+/// Whether process `pid` runs in `instance` (its environment says so), so that a pid
+/// reused by an unrelated process is never killed.
+fn runs_in(pid: u32, instance: &Instance) -> bool {
+    let wanted = format!("VSJ_INSTANCE={instance}");
+    std::fs::read(format!("/proc/{pid}/environ"))
+        .map(|env| env.split(|&b| b == 0).any(|kv| kv == wanted.as_bytes()))
+        .unwrap_or(false)
+}
+
+/// Polls `f` every 100 ms until it returns `Some`, for at most `timeout`.
+fn wait_for<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let t0 = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(t0.elapsed() < timeout, "timed out after {timeout:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Runs `vsj <args>`, killing it if it takes longer than `timeout`.
+fn vsj(args: &[&str], timeout: Duration) -> Output {
+    let mut child = Command::new(VSJ)
+        .args(args)
+        .env("VSJ_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn vsj");
+    let pid = child.id();
+    let t0 = Instant::now();
+    while child.try_wait().expect("poll vsj").is_none() {
+        if t0.elapsed() > timeout {
+            let _ = send_signal(pid, Signal::Kill);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("vsj output")
+}
+
+/// A `vsj up` in its own process group, torn down on drop.
+struct Stack {
+    instance: Instance,
+    up: Child,
+    pgid: u32,
+    /// Every child pid seen in a process table.
+    children: Vec<u32>,
+    log: PathBuf,
+    work: PathBuf,
+}
+
+impl Stack {
+    fn start(tag: &str, launch: &Path) -> Stack {
+        let instance = Instance::unique(tag);
+        let work = std::env::temp_dir().join(format!("vsj-test-{instance}"));
+        std::fs::create_dir_all(&work).expect("work dir");
+        let log = work.join("vsj-up.log");
+        let out = std::fs::File::create(&log).expect("log file");
+        let up = Command::new(VSJ)
+            .arg("up")
+            .arg("--headless")
+            .arg("--instance")
+            .arg(instance.as_str())
+            .arg("--launch")
+            .arg(launch)
+            .arg("--rig")
+            .arg(config("rig.toml"))
+            .env("VSJ_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("log file"))
+            .stderr(out)
+            .process_group(0)
+            .spawn()
+            .expect("spawn vsj up");
+        let pgid = up.id();
+        Stack {
+            instance,
+            up,
+            pgid,
+            children: Vec::new(),
+            log,
+            work,
+        }
+    }
+
+    fn status(&mut self) -> Option<Value> {
+        let out = vsj(
+            &["status", "--json", "--instance", self.instance.as_str()],
+            Duration::from_secs(20),
+        );
+        if !out.status.success() {
+            return None;
+        }
+        let v: Value = serde_json::from_slice(&out.stdout).ok()?;
+        for p in v["processes"].as_array().into_iter().flatten() {
+            if let Some(pid) = p["pid"].as_u64().and_then(|p| u32::try_from(p).ok())
+                && pid != 0
+                && !self.children.contains(&pid)
+            {
+                self.children.push(pid);
+            }
+        }
+        Some(v)
+    }
+
+    fn process<'a>(status: &'a Value, name: &str) -> Option<&'a Value> {
+        status["processes"].as_array()?.iter().find(|p| p["name"] == name)
+    }
+
+    /// Waits until every named process is running (with the given restart count).
+    fn wait_running(&mut self, names: &[(&str, u64)], timeout: Duration) -> Value {
+        wait_for(timeout, &format!("{names:?} running"), || {
+            let s = self.status()?;
+            let ok = names.iter().all(|(n, restarts)| {
+                Self::process(&s, n).is_some_and(|p| p["state"] == "running" && p["restarts"] == *restarts)
+            });
+            ok.then_some(s)
+        })
+    }
+
+    /// Sends SIGINT to `vsj up` and waits for it to exit.
+    fn interrupt(&mut self, timeout: Duration) -> ExitStatus {
+        send_signal(self.up.id(), Signal::Int).expect("SIGINT to vsj up");
+        let up = &mut self.up;
+        wait_for(timeout, "vsj up to exit after SIGINT", || {
+            up.try_wait().expect("poll vsj up")
+        })
+    }
+
+    fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        // The launcher's whole group, by pgid; then its children (own groups) by pid.
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.pgid)])
+            .stderr(Stdio::null())
+            .status();
+        let _ = self.up.wait();
+        for &pid in &self.children {
+            if !gone(pid) && runs_in(pid, &self.instance) {
+                let _ = send_signal(pid, Signal::Kill);
+            }
+        }
+        let t0 = Instant::now();
+        while self.children.iter().any(|&p| !gone(p)) && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        if std::thread::panicking() {
+            eprintln!("---- vsj up output ({}):\n{}", self.log.display(), self.output());
+            let logs = self.instance.runtime_dir().join("logs");
+            for entry in std::fs::read_dir(&logs).into_iter().flatten().flatten() {
+                let tail = vsj_launch::log_tail(&entry.path(), 30).join("\n");
+                eprintln!("---- {}:\n{tail}", entry.path().display());
+            }
+        }
+        let mut removed = vsj_bus::remove_instance_files(&self.instance);
+        for _ in 0..20 {
+            if removed.is_ok() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            removed = vsj_bus::remove_instance_files(&self.instance);
+        }
+        if let Err(e) = removed {
+            eprintln!("cleanup of {}: {e}", self.instance);
+        }
+        let _ = std::fs::remove_dir_all(self.instance.runtime_dir());
+        let _ = std::fs::remove_dir_all(&self.work);
+    }
+}
+
+fn seq_of(status: &Value) -> Option<u64> {
+    status["sensors"]["seq"].as_u64()
+}
+
+/// Waits until two status snapshots show `sensors.seq` increasing past `after`, with
+/// vsj-io connected to the port; returns the last seq.
+fn wait_data_flowing(stack: &mut Stack, after: u64, timeout: Duration) -> u64 {
+    let mut first = None;
+    wait_for(timeout, "sensors.seq increasing and io.port connected", || {
+        let s = stack.status()?;
+        let seq = seq_of(&s)?;
+        if s["io"]["port"] != "connected" || seq <= after {
+            return None;
+        }
+        match first {
+            Some(f) if seq > f => Some(seq),
+            _ => {
+                first = Some(seq);
+                None
+            }
+        }
+    })
+}
+
+#[test]
+fn stack_comes_up_restarts_a_killed_process_and_stops_cleanly() {
+    let mut stack = Stack::start("launch", &config("launch.toml"));
+    let long = Duration::from_secs(60);
+
+    let status = stack.wait_running(&[("rig-sim", 0), ("io", 0)], long);
+    assert_eq!(status["instance"], stack.instance.as_str());
+    let seq = wait_data_flowing(&mut stack, 0, long);
+
+    // `vsj echo`: five samples, one JSON object per line.
+    let out = vsj(
+        &[
+            "echo",
+            "sensors",
+            "--count",
+            "5",
+            "--json",
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        long,
+    );
+    assert!(
+        out.status.success(),
+        "vsj echo: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON object per line"))
+        .collect();
+    assert_eq!(lines.len(), 5);
+    assert!(lines.iter().all(|l| l["seq"].as_u64().is_some()), "{lines:?}");
+
+    // kill -9 vsj-io: it is restarted once and data flows again.
+    let status = stack.status().expect("status");
+    let old_io = Stack::process(&status, "io")
+        .and_then(|p| p["pid"].as_u64())
+        .expect("io pid");
+    let old_io = u32::try_from(old_io).expect("pid");
+    send_signal(old_io, Signal::Kill).expect("kill -9 vsj-io");
+    let status = stack.wait_running(&[("rig-sim", 0), ("io", 1)], long);
+    let new_io = Stack::process(&status, "io").and_then(|p| p["pid"].as_u64());
+    assert_ne!(new_io, Some(u64::from(old_io)));
+    assert!(gone(old_io));
+    let before = seq_of(&status).unwrap_or(seq).max(seq);
+    wait_data_flowing(&mut stack, before, long);
+
+    // Human output names every section.
+    let out = vsj(&["status", "--instance", stack.instance.as_str()], long);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for section in ["processes", "sensors", "io", "truth", "rig-sim", "connected"] {
+        assert!(text.contains(section), "{section} missing in:\n{text}");
+    }
+
+    // Ctrl-C: clean exit, every child gone, no dead nodes left.
+    let launcher = stack.up.id();
+    let children = stack.children.clone();
+    let exit = stack.interrupt(long);
+    assert!(exit.success(), "vsj up exited with {exit}:\n{}", stack.output());
+    assert!(gone(launcher));
+    for pid in children {
+        assert!(gone(pid), "child {pid} still runs after vsj up exited");
+    }
+    let nodes = vsj_bus::list_nodes(&stack.instance).expect("list nodes");
+    assert!(
+        nodes.iter().all(|n| n.state != NodeLiveness::Dead),
+        "dead nodes left: {nodes:?}"
+    );
+    assert!(
+        nodes.iter().all(|n| n.state != NodeLiveness::Alive),
+        "live nodes left: {nodes:?}"
+    );
+    let output = stack.output();
+    assert!(output.contains("exited (killed by SIGKILL); restarting"), "{output}");
+
+    // Nothing runs any more: status says so and fails.
+    let out = vsj(&["status", "--instance", stack.instance.as_str()], long);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nothing is running"));
+}
+
+/// Writes a launch file into `dir` and returns its path.
+fn launch_file(dir: &Path, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).expect("dir");
+    let path = dir.join("launch.toml");
+    let mut f = std::fs::File::create(&path).expect("launch file");
+    f.write_all(text.as_bytes()).expect("write launch file");
+    path
+}
+
+/// A shell process that notes its SIGTERM in `order` and exits.
+fn polite(name: &str, after: &[&str], order: &Path) -> String {
+    format!(
+        r#"
+[[process]]
+name = "{name}"
+bin = "sh"
+args = ["-c", "trap 'echo {name} >> {order}; exit 0' TERM; echo up; while :; do sleep 0.05; done"]
+after = {after:?}
+ready = "started"
+stop_timeout_ms = 5000
+"#,
+        order = order.display()
+    )
+}
+
+#[test]
+fn shutdown_runs_in_reverse_order_and_kills_what_ignores_sigterm() {
+    let dir = std::env::temp_dir().join(format!("vsj-test-order-{}", std::process::id()));
+    let order = dir.join("order.txt");
+    let mut text = String::new();
+    text += &polite("a", &[], &order);
+    text += &polite("b", &["a"], &order);
+    text += &polite("c", &["b"], &order);
+    text += r#"
+[[process]]
+name = "stubborn"
+bin = "sh"
+args = ["-c", "trap '' TERM; while :; do sleep 0.05; done"]
+after = ["c"]
+ready = "started"
+stop_timeout_ms = 300
+"#;
+    let launch = launch_file(&dir, &text);
+    let mut stack = Stack::start("order", &launch);
+    let long = Duration::from_secs(30);
+    stack.wait_running(&[("a", 0), ("b", 0), ("c", 0), ("stubborn", 0)], long);
+
+    // A second launcher of the same instance is refused.
+    let second = vsj(
+        &[
+            "up",
+            "--headless",
+            "--instance",
+            stack.instance.as_str(),
+            "--launch",
+            launch.to_str().expect("utf-8 path"),
+        ],
+        long,
+    );
+    assert!(!second.status.success());
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(err.contains("already runs instance"), "{err}");
+
+    let exit = stack.interrupt(long);
+    assert!(exit.success(), "vsj up exited with {exit}:\n{}", stack.output());
+    let stopped = std::fs::read_to_string(&order).expect("order file");
+    assert_eq!(stopped.lines().collect::<Vec<_>>(), ["c", "b", "a"]);
+    let output = stack.output();
+    assert!(output.contains("stubborn"), "{output}");
+    assert!(output.contains("sending SIGKILL"), "{output}");
+    for &pid in &stack.children {
+        assert!(gone(pid), "child {pid} still runs");
+    }
+    drop(stack);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn start_failures_name_the_process_and_its_log() {
+    let dir = std::env::temp_dir().join(format!("vsj-test-fail-{}", std::process::id()));
+    let long = Duration::from_secs(30);
+
+    // Exits at once: the error names it, its status and its log, and shows the log.
+    let launch = launch_file(
+        &dir,
+        r#"
+[[process]]
+name = "fine"
+bin = "sleep"
+args = ["1000"]
+ready = "started"
+
+[[process]]
+name = "boom"
+bin = "sh"
+args = ["-c", "echo the reason is here; exit 3"]
+after = ["fine"]
+"#,
+    );
+    let mut stack = Stack::start("fail", &launch);
+    let up = &mut stack.up;
+    let exit = wait_for(long, "vsj up to give up", || up.try_wait().expect("poll"));
+    assert!(!exit.success());
+    let output = stack.output();
+    assert!(
+        output.contains("process boom exited while starting (exit status 3); see its log"),
+        "{output}"
+    );
+    assert!(output.contains("boom.log"), "{output}");
+    assert!(output.contains("the reason is here"), "{output}");
+    assert!(output.contains("stopped fine"), "{output}");
+    drop(stack);
+
+    // Never reports health: the ready timeout names it.
+    let launch = launch_file(
+        &dir,
+        r#"
+[[process]]
+name = "silent"
+bin = "sleep"
+args = ["1000"]
+ready_timeout_ms = 300
+"#,
+    );
+    let mut stack = Stack::start("fail", &launch);
+    let up = &mut stack.up;
+    let exit = wait_for(long, "vsj up to give up", || up.try_wait().expect("poll"));
+    assert!(!exit.success());
+    let output = stack.output();
+    assert!(
+        output.contains("process silent was not ready within 300 ms"),
+        "{output}"
+    );
+    assert!(output.contains("silent.log"), "{output}");
+    drop(stack);
+
+    // A bad launch file: file, key and reason.
+    let launch = launch_file(
+        &dir,
+        "[[process]]\nname = \"x\"\nbin = \"sleep\"\nafter = [\"nobody\"]\n",
+    );
+    let instance = Instance::unique("bad-file");
+    let out = vsj(
+        &[
+            "up",
+            "--headless",
+            "--instance",
+            instance.as_str(),
+            "--launch",
+            launch.to_str().expect("utf-8 path"),
+        ],
+        long,
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("launch.toml: key `process[0].after[0]`: unknown process \"nobody\""),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn children_stop_when_the_launcher_is_killed() {
+    let dir = std::env::temp_dir().join(format!("vsj-test-orphan-{}", std::process::id()));
+    let launch = launch_file(
+        &dir,
+        "[[process]]\nname = \"child\"\nbin = \"sleep\"\nargs = [\"1000\"]\nready = \"started\"\n",
+    );
+    let mut stack = Stack::start("orphan", &launch);
+    let long = Duration::from_secs(30);
+    let status = stack.wait_running(&[("child", 0)], long);
+    let child = Stack::process(&status, "child")
+        .and_then(|p| p["pid"].as_u64())
+        .and_then(|p| u32::try_from(p).ok())
+        .expect("child pid");
+    send_signal(stack.up.id(), Signal::Kill).expect("kill -9 vsj up");
+    let _ = stack.up.wait();
+    // The kernel sends the child SIGTERM when its parent dies.
+    wait_for(long, "the child to exit", || gone(child).then_some(()));
+    drop(stack);
+    let _ = std::fs::remove_dir_all(&dir);
+}
