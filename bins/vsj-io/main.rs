@@ -23,6 +23,9 @@ struct Args {
     /// Serial port, overriding the rig file (`sim`: the simulator's pty of this instance).
     #[arg(long)]
     port: Option<String>,
+    /// Command deadline after a sensor frame arrives, us (overrides the rig file).
+    #[arg(long)]
+    deadline_us: Option<u32>,
 }
 
 fn main() {
@@ -39,6 +42,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         instance,
         rig,
         port: args.port,
+        deadline_us: args.deadline_us,
     })
     .context("vsj-io")?;
     tracing::info!(

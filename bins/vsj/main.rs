@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod args;
 mod echo;
 mod model_cmd;
+mod setpoint;
 mod status;
 mod up;
 
@@ -50,6 +51,8 @@ enum Command {
     Status,
     /// Print the samples of one topic as they arrive, one line each.
     Echo(echo::EchoArgs),
+    /// Send one joint setpoint; says whether the inverter accepted it, and why not.
+    Setpoint(setpoint::SetpointArgs),
 }
 
 /// The instance from `--instance`, else `$VSJ_INSTANCE`, else `default`.
@@ -79,6 +82,7 @@ fn main() -> ExitCode {
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

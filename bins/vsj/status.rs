@@ -5,7 +5,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use vsj_bus::{
-    Bus, Health, Instance, IoStatus, NodeLiveness, ProcessEntry, ProcessTable, SensorSample, SimTruth, WaitOutcome,
+    Bus, Health, Instance, IoStatus, NodeLiveness, ProcessEntry, ProcessTable, SensorSample, SetpointStatus, SimTruth,
+    StiffnessEstimate, WaitOutcome,
 };
 
 use crate::args::Output;
@@ -23,6 +24,43 @@ struct StatusOut {
     processes: Option<Vec<ProcessOut>>,
     launcher_pid: Option<u32>,
     truth: Option<TruthOut>,
+    setpoint: Option<SetpointOut>,
+    stiffness: Option<StiffnessOut>,
+    #[serde(rename = "loop")]
+    loop_: Option<LoopOut>,
+}
+
+/// The setpoint the inverter holds, and its verdict on the last one it was sent.
+#[derive(Debug, Serialize)]
+struct SetpointOut {
+    theta_j: f64,
+    stiffness: f64,
+    last_id: u64,
+    last_accepted: bool,
+    last_reason: &'static str,
+    feasible_min: f64,
+    feasible_max: f64,
+}
+
+/// Joint stiffness, N m/rad: each estimate (None when not valid) and the simulator's truth.
+#[derive(Debug, Serialize)]
+struct StiffnessOut {
+    force_model: Option<f64>,
+    position_model: Option<f64>,
+    online: Option<f64>,
+    truth: Option<f64>,
+}
+
+/// The control loop's health, from vsj-io.
+#[derive(Debug, Serialize)]
+struct LoopOut {
+    rate_hz: f64,
+    latency_p50_us: f64,
+    latency_p99_us: f64,
+    deadline_misses: u64,
+    cycles: u64,
+    hold: bool,
+    active_controller_id: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -125,9 +163,12 @@ pub fn status(instance: &Instance, out: Output) -> anyhow::Result<()> {
     let io = bus.subscriber_with_buffer::<IoStatus>(1)?;
     let table = bus.subscriber_with_buffer::<ProcessTable>(1)?;
     let truth = bus.subscriber_with_buffer::<SimTruth>(1)?;
+    let setpoint = bus.subscriber_with_buffer::<SetpointStatus>(1)?;
+    let stiffness = bus.subscriber_with_buffer::<StiffnessEstimate>(1)?;
     let health = bus.subscriber::<Health>()?;
+    let (want_setpoint, want_stiffness) = (has("vsj-inverter"), has("vsj-estimator"));
 
-    let (mut s, mut i, mut t, mut tr) = (None, None, None, None);
+    let (mut s, mut i, mut t, mut tr, mut sp, mut st) = (None, None, None, None, None, None);
     let mut healths: Vec<Health> = Vec::new();
     let t0 = Instant::now();
     loop {
@@ -135,13 +176,18 @@ pub fn status(instance: &Instance, out: Output) -> anyhow::Result<()> {
         i = io.latest().ok().flatten().or(i);
         t = table.latest().ok().flatten().or(t);
         tr = truth.latest().ok().flatten().or(tr);
+        sp = setpoint.latest().ok().flatten().or(sp);
+        st = stiffness.latest().ok().flatten().or(st);
         let _ = health.drain(|h| {
             healths.retain(|o| o.pid != h.pid);
             healths.push(h);
         });
         let expected = want_io || want_table || want_truth;
-        let complete =
-            (!want_io || (s.is_some() && i.is_some())) && (!want_table || t.is_some()) && (!want_truth || tr.is_some());
+        let complete = (!want_io || (s.is_some() && i.is_some()))
+            && (!want_table || t.is_some())
+            && (!want_truth || tr.is_some())
+            && (!want_stiffness || st.is_some())
+            && (!want_setpoint || sp.is_some());
         if (expected && complete) || t0.elapsed() >= WAIT {
             break;
         }
@@ -166,6 +212,33 @@ pub fn status(instance: &Instance, out: Output) -> anyhow::Result<()> {
                 .collect()
         }),
         truth: tr.map(truth_out),
+        setpoint: sp.map(|p: SetpointStatus| SetpointOut {
+            theta_j: p.active_theta_j,
+            stiffness: p.active_stiffness,
+            last_id: p.setpoint_id,
+            last_accepted: p.is_accepted(),
+            last_reason: SetpointStatus::reason_name(p.reason),
+            feasible_min: p.feasible_min,
+            feasible_max: p.feasible_max,
+        }),
+        stiffness: st.map(|e: StiffnessEstimate| {
+            let valid = |bit: u32, v: f64| (e.valid & bit != 0).then_some(v);
+            StiffnessOut {
+                force_model: valid(StiffnessEstimate::FORCE_MODEL_VALID, e.force_model),
+                position_model: valid(StiffnessEstimate::POSITION_MODEL_VALID, e.position_model),
+                online: valid(StiffnessEstimate::ONLINE_VALID, e.online),
+                truth: tr.map(|t: SimTruth| t.stiffness),
+            }
+        }),
+        loop_: i.map(|i: IoStatus| LoopOut {
+            rate_hz: i.rate_hz,
+            latency_p50_us: i.latency_p50_ns as f64 * 1e-3,
+            latency_p99_us: i.latency_p99_ns as f64 * 1e-3,
+            deadline_misses: i.deadline_misses,
+            cycles: i.cycles,
+            hold: i.hold_active != 0,
+            active_controller_id: i.active_controller_id,
+        }),
     };
     out.emit(&report, || text(&report))
 }
@@ -371,6 +444,44 @@ fn text(r: &StatusOut) -> String {
                 "  latency   p50 {:.1} us   p99 {:.1} us (sample out to command back)",
                 i.latency_p50_s * 1e6,
                 i.latency_p99_s * 1e6
+            );
+        }
+    }
+
+    match &r.setpoint {
+        None => {
+            let _ = writeln!(o, "setpoint    {NO_DATA}");
+        }
+        Some(p) => {
+            let _ = writeln!(
+                o,
+                "setpoint    theta_j {:+7.2} deg   stiffness {:.3} N m/rad   (last request {}: {}, feasible {:.3}..{:.3} N m/rad)",
+                p.theta_j.to_degrees(),
+                p.stiffness,
+                p.last_id,
+                if p.last_accepted {
+                    "accepted".to_string()
+                } else {
+                    format!("rejected, {}", p.last_reason)
+                },
+                p.feasible_min,
+                p.feasible_max
+            );
+        }
+    }
+    match &r.stiffness {
+        None => {
+            let _ = writeln!(o, "stiffness   {NO_DATA}");
+        }
+        Some(k) => {
+            let f = |v: Option<f64>| v.map_or("invalid".to_string(), |v| format!("{v:.3}"));
+            let _ = writeln!(
+                o,
+                "stiffness   force model {}   position model {}   online {}   truth {}   (N m/rad)",
+                f(k.force_model),
+                f(k.position_model),
+                f(k.online),
+                k.truth.map_or("-".to_string(), |v| format!("{v:.3}"))
             );
         }
     }

@@ -6,8 +6,8 @@ use crate::bus::{Bus, Subscriber};
 use crate::error::{PortError, ReceiveError, WaitError};
 use crate::topic::Topic;
 use crate::types::{
-    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate, TorqueCommand,
+    CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
+    SetpointStatus, SimTruth, StiffnessEstimate, TorqueCommand,
 };
 use crate::wait::Waiter;
 
@@ -111,4 +111,5 @@ any_topic! {
     Health(Health),
     ExternalTorque(ExternalTorque),
     Processes(ProcessTable),
+    CycleTiming(CycleTiming),
 }

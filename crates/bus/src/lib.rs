@@ -92,8 +92,8 @@ pub use topic::{
     RUNTIME_BASE, RpcQos, SERVICE_NAME_ROOT, STATE_BUFFER, STREAM_BUFFER, Topic,
 };
 pub use types::{
-    ActivateRequest, ActivateResponse, ExternalTorque, Health, IoStatus, JointSetpoint, MAX_PROCESSES, MotorReference,
-    PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SensorSample, SetpointStatus, SimTruth, StiffnessEstimate,
-    TorqueCommand,
+    ActivateRequest, ActivateResponse, CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MAX_PROCESSES,
+    MotorReference, PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SensorSample, SetpointStatus, SimTruth,
+    StiffnessEstimate, TorqueCommand,
 };
 pub use wait::{WaitOutcome, Waiter};

@@ -8,8 +8,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::error::{InstanceError, ParseTopicError};
 use crate::types::{
-    ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate, TorqueCommand,
+    CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
+    SetpointStatus, SimTruth, StiffnessEstimate, TorqueCommand,
 };
 
 /// A publish-subscribe topic of the vsj process set. Each topic has exactly one
@@ -39,11 +39,13 @@ pub enum Topic {
     ExternalTorque,
     /// [`ProcessTable`], the launcher (`vsj up`) -> `vsj status`, dash.
     Processes,
+    /// [`CycleTiming`], vsj-io -> `vsj bench loop`, dash; once per cycle.
+    CycleTiming,
 }
 
 impl Topic {
     /// Every topic, in a stable order.
-    pub const ALL: [Topic; 11] = [
+    pub const ALL: [Topic; 12] = [
         Topic::Sensors,
         Topic::Torque,
         Topic::Reference,
@@ -55,6 +57,7 @@ impl Topic {
         Topic::Health,
         Topic::ExternalTorque,
         Topic::Processes,
+        Topic::CycleTiming,
     ];
 
     /// The short name used on the command line (`vsj echo sensors`) and in the
@@ -73,6 +76,7 @@ impl Topic {
             Topic::Health => "health",
             Topic::ExternalTorque => "external-torque",
             Topic::Processes => "processes",
+            Topic::CycleTiming => "cycle-timing",
         }
     }
 
@@ -90,7 +94,7 @@ impl Topic {
         match self {
             // 1 kHz streams: a deep buffer (~1 s) so a subscriber that is descheduled
             // or a publisher's catch-up burst loses nothing; no history.
-            Topic::Sensors | Topic::Reference | Topic::Stiffness | Topic::SimTruth => Qos {
+            Topic::Sensors | Topic::Reference | Topic::Stiffness | Topic::SimTruth | Topic::CycleTiming => Qos {
                 max_publishers: 4,
                 ..Qos::STREAM
             },
@@ -276,6 +280,7 @@ message! {
     Health => Health,
     ExternalTorque => ExternalTorque,
     ProcessTable => Processes,
+    CycleTiming => CycleTiming,
 }
 
 /// Name of an isolated vsj instance: `[A-Za-z0-9-]{1,32}`.
@@ -451,6 +456,7 @@ mod tests {
             Health::TOPIC,
             ExternalTorque::TOPIC,
             ProcessTable::TOPIC,
+            CycleTiming::TOPIC,
         ];
         let mut sorted = topics.to_vec();
         sorted.sort();

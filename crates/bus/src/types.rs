@@ -752,6 +752,27 @@ mod name_bytes {
     }
 }
 
+/// vsj-io's timing of one control cycle: when the sensor frame arrived and when the
+/// command frame left. For `vsj bench loop` and the dashboard.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::CycleTimingV1")]
+pub struct CycleTiming {
+    /// The cycle (the SensorSample seq).
+    pub seq: u64,
+    /// When vsj-io had read the sensor frame, ns.
+    pub rx_ns: u64,
+    /// When vsj-io had written the command frame, ns.
+    pub tx_ns: u64,
+    /// 1 if the active controller's command for this cycle missed the deadline.
+    pub missed: u8,
+    /// 1 if the hold law produced this cycle's torques.
+    pub hold: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 6],
+}
+
 // Layout guards: if one of these fails, a field was added, removed or resized.
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
@@ -760,6 +781,7 @@ const _: () = {
     assert!(size_of::<TorqueCommand>() == 40);
     assert!(size_of::<MotorReference>() == 72);
     assert!(size_of::<ExternalTorque>() == 16);
+    assert!(size_of::<CycleTiming>() == 32);
     assert!(size_of::<JointSetpoint>() == 40);
     assert!(size_of::<SetpointStatus>() == 56);
     assert!(size_of::<StiffnessEstimate>() == 56);

@@ -86,88 +86,106 @@ impl LowPass {
 /// The online estimate's state.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct OnlineEstimate {
-    /// Estimated stiffness `-d tau_net / d theta_j`, N m/rad.
+    /// Estimated stiffness `-d tau_net / d theta_j` at fixed motor angles, N m/rad.
     pub stiffness: f64,
-    /// Estimated equilibrium angle (where the net torque is zero), rad.
-    pub equilibrium: f64,
-    /// Whether the joint has moved enough, recently, for the estimate to mean something.
+    /// Its standard deviation from the fit, N m/rad.
+    pub std: f64,
+    /// Whether the data determine it: the joint moved independently of the motors
+    /// recently, and the fit's uncertainty is small.
     pub valid: bool,
 }
 
-/// Recursive least squares with exponential forgetting of `tau_net = -k theta_j + c`.
+/// Parameters of the local linear model.
+const N: usize = 4;
+
+/// Model-free online stiffness: recursive least squares with exponential forgetting of
+/// the local linear model `tau_net = -k theta_j + a theta_A + b theta_B + c`.
 ///
-/// Only informative while the joint moves against its strings with the motors still
-/// (for example when pushed by an external torque, or in a release test); validity
-/// requires the recent joint-angle spread to exceed `min_spread` rad.
+/// The net string torque is a static function of the three angles, whatever the link
+/// dynamics, so the fit holds during any motion; `k` is only determined when the joint
+/// moves independently of the motors (pushed, released, oscillating), which the fit's
+/// own covariance tells: [`OnlineEstimate::valid`] needs the relative standard deviation
+/// of `k` below `max_rel_std`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OnlineStiffness {
     lambda: f64,
-    theta: [f64; 2],
-    p: [[f64; 2]; 2],
-    mean: f64,
-    var: f64,
-    min_spread: f64,
+    theta: [f64; N],
+    p: [[f64; N]; N],
+    origin: Option<[f64; 3]>,
+    noise_var: f64,
+    max_rel_std: f64,
     samples: u64,
 }
 
 impl OnlineStiffness {
     /// An estimator with forgetting factor `lambda` (0 < lambda <= 1; memory about
-    /// `1/(1 - lambda)` samples) that needs a joint-angle spread of `min_spread` rad.
-    pub fn new(lambda: f64, min_spread: f64) -> OnlineStiffness {
+    /// `1/(1 - lambda)` samples) that reports valid below `max_rel_std` relative error.
+    pub fn new(lambda: f64, max_rel_std: f64) -> OnlineStiffness {
         let lambda = if lambda > 0.0 && lambda <= 1.0 { lambda } else { 0.999 };
+        let mut p = [[0.0; N]; N];
+        for (d, row) in p.iter_mut().enumerate() {
+            row[d] = 1e4;
+        }
         OnlineStiffness {
             lambda,
-            theta: [0.0, 0.0],
-            p: [[1e6, 0.0], [0.0, 1e6]],
-            mean: 0.0,
-            var: 0.0,
-            min_spread,
+            theta: [0.0; N],
+            p,
+            origin: None,
+            noise_var: 0.0,
+            max_rel_std,
             samples: 0,
         }
     }
 
-    /// Feed one measurement: joint angle (rad) and net string torque `r_j (F_A - F_B)` (N m).
-    pub fn update(&mut self, theta_j: f64, tau_net: f64) -> OnlineEstimate {
-        if theta_j.is_finite() && tau_net.is_finite() {
-            let phi = [theta_j, 1.0];
-            let pphi = [
-                self.p[0][0] * phi[0] + self.p[0][1] * phi[1],
-                self.p[1][0] * phi[0] + self.p[1][1] * phi[1],
-            ];
-            let denom = self.lambda + phi[0] * pphi[0] + phi[1] * pphi[1];
-            let gain = [pphi[0] / denom, pphi[1] / denom];
-            let err = tau_net - (self.theta[0] * phi[0] + self.theta[1] * phi[1]);
-            self.theta[0] += gain[0] * err;
-            self.theta[1] += gain[1] * err;
-            for (row, g) in self.p.iter_mut().zip(gain) {
-                for (cell, pc) in row.iter_mut().zip(pphi) {
-                    *cell = (*cell - g * pc) / self.lambda;
-                }
-            }
-            // Keep P symmetric and bounded (covariance wind-up while the joint is still).
-            let off = 0.5 * (self.p[0][1] + self.p[1][0]);
-            self.p[0][1] = off;
-            self.p[1][0] = off;
-            for d in 0..2 {
-                self.p[d][d] = self.p[d][d].min(1e8);
-            }
-            // Exponentially weighted spread of the joint angle.
-            let a = 1.0 - self.lambda;
-            let delta = theta_j - self.mean;
-            self.mean += a * delta;
-            self.var = (1.0 - a) * (self.var + a * delta * delta);
-            self.samples += 1;
+    /// Feed one measurement: joint and motor angles (rad) and the net string torque
+    /// `r_j (F_A - F_B)` (N m).
+    pub fn update(&mut self, theta_j: f64, theta_a: f64, theta_b: f64, tau_net: f64) -> OnlineEstimate {
+        if !(theta_j.is_finite() && theta_a.is_finite() && theta_b.is_finite() && tau_net.is_finite()) {
+            return self.estimate();
         }
+        // Angles relative to the first sample keep the regression well conditioned.
+        let o = *self.origin.get_or_insert([theta_j, theta_a, theta_b]);
+        let phi = [theta_j - o[0], theta_a - o[1], theta_b - o[2], 1.0];
+        let mut pphi = [0.0; N];
+        for (r, out) in pphi.iter_mut().enumerate() {
+            *out = (0..N).map(|c| self.p[r][c] * phi[c]).sum();
+        }
+        let denom = self.lambda + (0..N).map(|r| phi[r] * pphi[r]).sum::<f64>();
+        let err = tau_net - (0..N).map(|r| self.theta[r] * phi[r]).sum::<f64>();
+        for r in 0..N {
+            self.theta[r] += pphi[r] / denom * err;
+        }
+        // Without excitation P grows as 1/lambda^n: stop forgetting past a bound.
+        let trace: f64 = (0..N).map(|d| self.p[d][d]).sum();
+        let forget = if trace < 1e8 { self.lambda } else { 1.0 };
+        for r in 0..N {
+            for c in 0..N {
+                self.p[r][c] = (self.p[r][c] - pphi[r] * pphi[c] / denom) / forget;
+            }
+        }
+        // Exponentially weighted residual variance (a priori error, scaled).
+        let a = 1.0 - self.lambda;
+        let e2 = err * err * self.lambda / denom;
+        self.noise_var = if self.samples == 0 {
+            e2
+        } else {
+            (1.0 - a) * self.noise_var + a * e2
+        };
+        self.samples += 1;
         self.estimate()
     }
 
     /// The current estimate.
     pub fn estimate(&self) -> OnlineEstimate {
         let k = -self.theta[0];
+        // Var(k) ~ sigma^2 * P00 * (1 - lambda) for an exponentially weighted fit.
+        let std = (self.noise_var * self.p[0][0] * (1.0 - self.lambda).max(1e-6))
+            .max(0.0)
+            .sqrt();
         OnlineEstimate {
             stiffness: k,
-            equilibrium: if k != 0.0 { self.theta[1] / k } else { 0.0 },
-            valid: self.samples > 50 && self.var.sqrt() >= self.min_spread && k > 0.0 && k.is_finite(),
+            std,
+            valid: self.samples > 200 && k > 0.0 && k.is_finite() && std < self.max_rel_std * k,
         }
     }
 }
@@ -199,26 +217,51 @@ mod tests {
         assert_eq!(force_model_stiffness(&j, 500.0, 500.0, 0.0, 10.0), None);
     }
 
-    #[test]
-    fn online_fit_finds_the_slope_of_a_moving_joint() {
-        let mut est = OnlineStiffness::new(0.995, 0.005);
-        let mut last = est.estimate();
-        for k in 0..3000 {
-            let th = 0.1 * (k as f64 * 0.05).sin();
-            last = est.update(th, -7.0 * (th - 0.02) + 1e-3 * ((k * 7919) % 13) as f64 / 13.0);
-        }
-        assert!(last.valid && (last.stiffness - 7.0).abs() < 0.05, "{last:?}");
-        assert!((last.equilibrium - 0.02).abs() < 1e-3);
+    /// A deterministic noise sequence in [-1, 1].
+    fn noise(k: usize) -> f64 {
+        ((k * 7919 + 13) % 1000) as f64 / 500.0 - 1.0
     }
 
     #[test]
-    fn online_fit_is_invalid_while_the_joint_is_still() {
-        let mut est = OnlineStiffness::new(0.995, 0.005);
+    fn online_fit_finds_the_stiffness_of_a_joint_swinging_against_held_motors() {
+        let j = joint();
+        let (ta, tb) = (520.0, 520.0);
+        let k_true = j.stiffness(ta, tb, 0.0);
+        let mut est = OnlineStiffness::new(0.998, 0.03);
         let mut last = est.estimate();
-        for _ in 0..3000 {
-            last = est.update(0.1, 0.0);
+        for k in 0..3000 {
+            let th = 0.1 * (-(k as f64) * 1e-3).exp() * (k as f64 * 0.05).cos();
+            let tau = j.tau_net(ta, tb, th) + 2e-3 * noise(k);
+            last = est.update(th, ta, tb, tau);
         }
-        assert!(!last.valid);
+        assert!(last.valid, "{last:?}");
+        assert!(
+            (last.stiffness - k_true).abs() / k_true < 0.03,
+            "{} vs {k_true}",
+            last.stiffness
+        );
+    }
+
+    #[test]
+    fn online_fit_is_invalid_when_the_joint_only_follows_the_motors() {
+        // Quasi-static moves: the joint angle is a function of the motor angles, so the
+        // slope in theta_j alone is not determined.
+        let j = joint();
+        let mut est = OnlineStiffness::new(0.998, 0.03);
+        let mut last = est.estimate();
+        for k in 0..3000 {
+            let d = 5.0 * (k as f64 * 0.003).sin();
+            let (ta, tb) = (520.0 + d, 520.0 - d);
+            let th = j.equilibrium_angle(ta, tb, 0.0, 1.1).unwrap();
+            last = est.update(th, ta, tb, j.tau_net(ta, tb, th) + 2e-3 * noise(k));
+        }
+        assert!(!last.valid, "{last:?}");
+        // And a joint held still says nothing either.
+        let mut still = OnlineStiffness::new(0.998, 0.03);
+        for k in 0..3000 {
+            last = still.update(0.1, 520.0, 520.0, 1e-3 * noise(k));
+        }
+        assert!(!last.valid, "{last:?}");
     }
 
     #[test]

@@ -29,8 +29,8 @@ impl Estimators {
             joint: rig.joint(),
             force: LowPass::new(FILTER_HZ, dt),
             position: LowPass::new(FILTER_HZ, dt),
-            // About 1 s of memory at 1 kHz; needs ~0.3 deg of joint motion to be valid.
-            online: OnlineStiffness::new(0.999, 0.3f64.to_radians()),
+            // About 0.5 s of memory at 1 kHz; valid within 3 % (1 sigma).
+            online: OnlineStiffness::new(0.998, 0.03),
             fresh: [false; 2],
         }
     }
@@ -66,7 +66,9 @@ impl Estimators {
             }
         }
         let rj = self.joint.link.pulley_radius_m;
-        let on = self.online.update(s.theta_j, rj * (s.force_a - s.force_b));
+        let on = self
+            .online
+            .update(s.theta_j, s.theta_a, s.theta_b, rj * (s.force_a - s.force_b));
         e.online = on.stiffness;
         if on.valid {
             e.valid |= StiffnessEstimate::ONLINE_VALID;

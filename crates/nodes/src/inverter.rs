@@ -280,6 +280,8 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
     let mut now_us = 0u64;
     let mut last_setpoint_id = None;
     let mut started = false;
+    let mut last_status = SetpointStatus::default();
+    let mut last_offer = std::time::Instant::now();
     let _ = sensors.drain(|_| {});
     loop {
         match waiter.wait(Duration::from_millis(200))? {
@@ -314,8 +316,32 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
                 ),
                 Err(e) => tracing::warn!("setpoint {} rejected: {e}", sp.id),
             }
-            if let Err(e) = status.publish(status_for(&tracker, &sp, &result)) {
+            last_status = status_for(&tracker, &sp, &result);
+            if let Err(e) = status.publish(last_status) {
                 tracing::warn!("setpoint status publish failed: {e}");
+            }
+        }
+        // A late subscriber (`vsj status`, the dashboard) gets the current setpoint: re-offer
+        // the last status a few times a second (iceoryx2 delivers history on connection
+        // updates only).
+        if last_offer.elapsed() >= Duration::from_millis(200) {
+            last_offer = std::time::Instant::now();
+            if last_status.setpoint_id == 0 {
+                let acc = tracker.accepted();
+                last_status = SetpointStatus {
+                    accepted: 1,
+                    active_theta_j: acc.theta_j,
+                    active_stiffness: acc.stiffness,
+                    stamp_ns: monotonic_ns(),
+                    ..SetpointStatus::default()
+                };
+                if let Ok(r) = tracker.exact().range(acc.theta_j, acc.tau_e) {
+                    last_status.feasible_min = r.min;
+                    last_status.feasible_max = r.max;
+                }
+                let _ = status.publish(last_status);
+            } else if let Err(e) = status.update_connections() {
+                tracing::debug!("setpoint status connections: {e}");
             }
         }
         let Ok(Some(s)) = sensors.latest() else { continue };

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use serial2::SerialPort;
 use vsj_bus::{
-    ActivateResponse, ActivateServer, Bus, Health, Instance, IoStatus, Publisher, SensorSample, Subscriber,
-    TorqueCommand, WaitOutcome, Waiter, monotonic_ns,
+    ActivateResponse, ActivateServer, Bus, CycleTiming, Health, Instance, IoStatus, Publisher, SensorSample,
+    Subscriber, TorqueCommand, WaitOutcome, Waiter, monotonic_ns,
 };
 use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
 use vsj_wire::{CommandFrame, EnableFlags, Frame, Header, SensorFrame, StatusFlags};
@@ -32,6 +32,8 @@ pub struct IoOptions {
     pub rig: RigParams,
     /// Override of `rig.serial.port`.
     pub port: Option<String>,
+    /// Override of `rig.io.command_deadline_us`, us.
+    pub deadline_us: Option<u32>,
 }
 
 /// Totals at exit.
@@ -330,6 +332,9 @@ struct Bridge {
     deadline: Duration,
     sensors: Publisher<SensorSample>,
     status: Publisher<IoStatus>,
+    timing: Publisher<CycleTiming>,
+    /// This cycle's timing record (rx set on arrival, tx after the write).
+    cycle: CycleTiming,
     torque: Subscriber<TorqueCommand>,
     waiter: Waiter,
     activate: ActivateServer,
@@ -501,6 +506,11 @@ impl Bridge {
         } else {
             self.await_command(sample.seq, rx + self.deadline)
         };
+        self.cycle = CycleTiming {
+            seq: sample.seq,
+            rx_ns: host_rx_ns,
+            ..CycleTiming::default()
+        };
         let (ta, tb) = match cmd {
             Some(c) if c.torque_a.is_finite() && c.torque_b.is_finite() => {
                 self.hold.active = false;
@@ -508,7 +518,9 @@ impl Bridge {
                 (c.torque_a, c.torque_b)
             }
             _ => {
+                self.cycle.hold = 1;
                 if self.arbiter.active != 0 && !disarmed && self.stopping.is_none() {
+                    self.cycle.missed = 1;
                     self.summary.deadline_misses += 1;
                     self.arbiter.consecutive_misses += 1;
                 }
@@ -588,9 +600,11 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
     let mut b = Bridge {
         joint: opts.rig.joint(),
         cal: opts.rig.calibration,
-        deadline: Duration::from_micros(u64::from(opts.rig.io.command_deadline_us)),
+        deadline: Duration::from_micros(u64::from(opts.deadline_us.unwrap_or(opts.rig.io.command_deadline_us))),
         sensors: bus.publisher::<SensorSample>()?,
         status: bus.publisher::<IoStatus>()?,
+        timing: bus.publisher::<CycleTiming>()?,
+        cycle: CycleTiming::default(),
         torque,
         waiter,
         activate: bus.activate_server()?,
@@ -699,7 +713,12 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                         write_failed = true;
                         break;
                     }
-                    b.latencies.push(monotonic_ns().saturating_sub(rx_ns));
+                    let tx_ns = monotonic_ns();
+                    b.latencies.push(tx_ns.saturating_sub(rx_ns));
+                    b.cycle.tx_ns = tx_ns;
+                    if let Err(e) = b.timing.publish(b.cycle) {
+                        tracing::debug!("cycle timing publish failed: {e}");
+                    }
                     b.health.cycle();
                 }
             }
