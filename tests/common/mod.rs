@@ -1,0 +1,233 @@
+//! Shared by the end-to-end tests: run `vsj` commands and a whole `vsj up` stack in an
+//! isolated instance, torn down by process group and pid on drop, pass or fail.
+#![allow(dead_code)]
+
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use vsj_bus::Instance;
+use vsj_launch::{Signal, is_alive, send_signal};
+
+pub const VSJ: &str = env!("CARGO_BIN_EXE_vsj");
+
+pub fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(name)
+}
+
+/// Whether `pid` is gone: no such process, or a zombie nobody has reaped yet (an
+/// orphan whose reaper is slow).
+pub fn gone(pid: u32) -> bool {
+    if !is_alive(pid) {
+        return true;
+    }
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| s.rsplit(')').next().map(|rest| rest.trim_start().starts_with('Z')))
+        .unwrap_or(true)
+}
+
+/// Whether process `pid` runs in `instance` (its environment says so), so that a pid
+/// reused by an unrelated process is never killed.
+pub fn runs_in(pid: u32, instance: &Instance) -> bool {
+    let wanted = format!("VSJ_INSTANCE={instance}");
+    std::fs::read(format!("/proc/{pid}/environ"))
+        .map(|env| env.split(|&b| b == 0).any(|kv| kv == wanted.as_bytes()))
+        .unwrap_or(false)
+}
+
+/// Polls `f` every 100 ms until it returns `Some`, for at most `timeout`.
+pub fn wait_for<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let t0 = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(t0.elapsed() < timeout, "timed out after {timeout:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Runs `vsj <args>`, killing it if it takes longer than `timeout`.
+pub fn vsj(args: &[&str], timeout: Duration) -> Output {
+    let mut child = Command::new(VSJ)
+        .args(args)
+        .env("VSJ_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn vsj");
+    let pid = child.id();
+    let t0 = Instant::now();
+    while child.try_wait().expect("poll vsj").is_none() {
+        if t0.elapsed() > timeout {
+            let _ = send_signal(pid, Signal::Kill);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("vsj output")
+}
+
+/// A `vsj up` in its own process group, torn down on drop.
+pub struct Stack {
+    pub instance: Instance,
+    pub up: Child,
+    pub pgid: u32,
+    /// Every child pid seen in a process table.
+    pub children: Vec<u32>,
+    pub log: PathBuf,
+    pub work: PathBuf,
+}
+
+impl Stack {
+    pub fn start(tag: &str, launch: &Path) -> Stack {
+        let instance = Instance::unique(tag);
+        let work = std::env::temp_dir().join(format!("vsj-test-{instance}"));
+        std::fs::create_dir_all(&work).expect("work dir");
+        let log = work.join("vsj-up.log");
+        let out = std::fs::File::create(&log).expect("log file");
+        let up = Command::new(VSJ)
+            .arg("up")
+            .arg("--headless")
+            .arg("--instance")
+            .arg(instance.as_str())
+            .arg("--launch")
+            .arg(launch)
+            .arg("--rig")
+            .arg(config("rig.toml"))
+            .env("VSJ_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("log file"))
+            .stderr(out)
+            .process_group(0)
+            .spawn()
+            .expect("spawn vsj up");
+        let pgid = up.id();
+        Stack {
+            instance,
+            up,
+            pgid,
+            children: Vec::new(),
+            log,
+            work,
+        }
+    }
+
+    pub fn status(&mut self) -> Option<Value> {
+        let out = vsj(
+            &["status", "--json", "--instance", self.instance.as_str()],
+            Duration::from_secs(20),
+        );
+        if !out.status.success() {
+            return None;
+        }
+        let v: Value = serde_json::from_slice(&out.stdout).ok()?;
+        for p in v["processes"].as_array().into_iter().flatten() {
+            if let Some(pid) = p["pid"].as_u64().and_then(|p| u32::try_from(p).ok())
+                && pid != 0
+                && !self.children.contains(&pid)
+            {
+                self.children.push(pid);
+            }
+        }
+        Some(v)
+    }
+
+    pub fn process<'a>(status: &'a Value, name: &str) -> Option<&'a Value> {
+        status["processes"].as_array()?.iter().find(|p| p["name"] == name)
+    }
+
+    /// Waits until every named process is running (with the given restart count).
+    pub fn wait_running(&mut self, names: &[(&str, u64)], timeout: Duration) -> Value {
+        wait_for(timeout, &format!("{names:?} running"), || {
+            let s = self.status()?;
+            let ok = names.iter().all(|(n, restarts)| {
+                Self::process(&s, n).is_some_and(|p| p["state"] == "running" && p["restarts"] == *restarts)
+            });
+            ok.then_some(s)
+        })
+    }
+
+    /// Sends SIGINT to `vsj up` and waits for it to exit.
+    pub fn interrupt(&mut self, timeout: Duration) -> ExitStatus {
+        send_signal(self.up.id(), Signal::Int).expect("SIGINT to vsj up");
+        let up = &mut self.up;
+        wait_for(timeout, "vsj up to exit after SIGINT", || {
+            up.try_wait().expect("poll vsj up")
+        })
+    }
+
+    pub fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        // The launcher's whole group, by pgid; then its children (own groups) by pid.
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.pgid)])
+            .stderr(Stdio::null())
+            .status();
+        let _ = self.up.wait();
+        for &pid in &self.children {
+            if !gone(pid) && runs_in(pid, &self.instance) {
+                let _ = send_signal(pid, Signal::Kill);
+            }
+        }
+        let t0 = Instant::now();
+        while self.children.iter().any(|&p| !gone(p)) && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        if std::thread::panicking() {
+            eprintln!("---- vsj up output ({}):\n{}", self.log.display(), self.output());
+            let logs = self.instance.runtime_dir().join("logs");
+            for entry in std::fs::read_dir(&logs).into_iter().flatten().flatten() {
+                let tail = vsj_launch::log_tail(&entry.path(), 30).join("\n");
+                eprintln!("---- {}:\n{tail}", entry.path().display());
+            }
+        }
+        let mut removed = vsj_bus::remove_instance_files(&self.instance);
+        for _ in 0..20 {
+            if removed.is_ok() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            removed = vsj_bus::remove_instance_files(&self.instance);
+        }
+        if let Err(e) = removed {
+            eprintln!("cleanup of {}: {e}", self.instance);
+        }
+        let _ = std::fs::remove_dir_all(self.instance.runtime_dir());
+        let _ = std::fs::remove_dir_all(&self.work);
+    }
+}
+
+pub fn seq_of(status: &Value) -> Option<u64> {
+    status["sensors"]["seq"].as_u64()
+}
+
+/// Waits until two status snapshots show `sensors.seq` increasing past `after`, with
+/// vsj-io connected to the port; returns the last seq.
+pub fn wait_data_flowing(stack: &mut Stack, after: u64, timeout: Duration) -> u64 {
+    let mut first = None;
+    wait_for(timeout, "sensors.seq increasing and io.port connected", || {
+        let s = stack.status()?;
+        let seq = seq_of(&s)?;
+        if s["io"]["port"] != "connected" || seq <= after {
+            return None;
+        }
+        match first {
+            Some(f) if seq > f => Some(seq),
+            _ => {
+                first = Some(seq);
+                None
+            }
+        }
+    })
+}
+
