@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod bench_loop;
 mod echo;
 mod model_cmd;
 mod setpoint;
@@ -53,6 +54,15 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Send one joint setpoint; says whether the inverter accepted it, and why not.
     Setpoint(setpoint::SetpointArgs),
+    /// Benchmarks of the running system.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// The real process set on the simulator: per-cycle latency, missed deadlines, CPU.
+    Loop(bench_loop::BenchLoopArgs),
 }
 
 /// The instance from `--instance`, else `$VSJ_INSTANCE`, else `default`.
@@ -82,6 +92,7 @@ fn main() -> ExitCode {
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Bench(BenchCommand::Loop(a)) => bench_loop::bench_loop(&rig, &a, out),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
     };
     match result {

@@ -67,6 +67,12 @@ pub struct ProcessSpec {
     /// (SIGKILL), ms.
     #[serde(default = "default_stop_timeout_ms")]
     pub stop_timeout_ms: u64,
+    /// Scheduling niceness, -20 (favoured) ..= 19 (yields). On a 2-core machine, giving
+    /// the processes off the critical path (estimator, inverter) a positive value keeps
+    /// them from delaying the controller when they all wake on the same sample. A
+    /// negative value needs privileges; without them it is silently not applied.
+    #[serde(default)]
+    pub nice: i32,
 }
 
 /// Default of [`ProcessSpec::ready_timeout_ms`].
@@ -234,6 +240,7 @@ impl ProcessSpec {
             max_restarts: DEFAULT_MAX_RESTARTS,
             restart_window_s: DEFAULT_RESTART_WINDOW_S,
             stop_timeout_ms: DEFAULT_STOP_TIMEOUT_MS,
+            nice: 0,
         }
     }
 
@@ -311,6 +318,9 @@ impl LaunchConfig {
                     &key("name"),
                     format!("duplicate name {:?} (also process[{first}])", p.name),
                 );
+            }
+            if !(-20..=19).contains(&p.nice) {
+                c.fail(&key("nice"), format!("must be within -20..=19 (got {})", p.nice));
             }
             if p.bin.trim().is_empty() {
                 c.fail(&key("bin"), "must name a program");

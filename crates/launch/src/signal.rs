@@ -102,7 +102,7 @@ fn kill(pid: u32, signal: libc::c_int) -> io::Result<()> {
 ///   node lock would keep the launcher's node "alive" after the launcher died, and
 ///   hold its services open.
 #[allow(unsafe_code)]
-pub fn prepare_child(command: &mut Command) {
+pub fn prepare_child(command: &mut Command, nice: i32) {
     let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
     // SAFETY: the closure runs in the forked child before exec and only makes
     // async-signal-safe system calls (prctl, getppid, close_range, fcntl); it allocates
@@ -115,6 +115,10 @@ pub fn prepare_child(command: &mut Command) {
             // The launcher died between fork and prctl: do not start an orphan.
             if libc::getppid() != parent {
                 return Err(io::Error::other("the launcher exited while starting this process"));
+            }
+            if nice != 0 {
+                // Best effort: without privileges a negative niceness is refused.
+                let _ = libc::setpriority(libc::PRIO_PROCESS, 0, nice);
             }
             let first: libc::c_uint = 3;
             let all = libc::syscall(
@@ -178,7 +182,7 @@ mod tests {
             let mut command = Command::new("sh");
             command.args(["-c", &format!("[ -e /proc/self/fd/{fd} ] && echo open || echo closed")]);
             if prepared {
-                prepare_child(&mut command);
+                prepare_child(&mut command, 0);
             }
             let out = command.output().unwrap();
             String::from_utf8_lossy(&out.stdout).trim().to_owned()

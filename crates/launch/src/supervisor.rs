@@ -795,7 +795,7 @@ impl Launcher {
             // Its own process group: a Ctrl-C in the terminal reaches only the
             // launcher, which then stops the stack in order.
             .process_group(0);
-        prepare_child(&mut command);
+        prepare_child(&mut command, p.spec.nice);
         let child = command.spawn().map_err(spawn_error)?;
         info!(
             "started {} (pid {}): {command_line}; log {}",

@@ -82,35 +82,27 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
     let bus = Bus::open(instance, "vsj-estimator")?;
     let sensors = bus.subscriber::<SensorSample>()?;
     let out = bus.publisher::<StiffnessEstimate>()?;
-    let waiter = sensors.waiter()?;
     let mut health = HealthReporter::new(&bus, "vsj-estimator", Health::RUNNING)?;
     let mut est = Estimators::new(rig, 1e-3);
-    let _ = sensors.drain(|_| {});
+    // Off the critical path: wake every 10 ms and process the batch, rather than waking
+    // with the controller on every sample (the sensor topic buffers ~1 s).
+    let period = Duration::from_millis(10);
     loop {
-        match waiter.wait(Duration::from_millis(200))? {
-            WaitOutcome::Interrupted => break,
-            WaitOutcome::Timeout => {
-                health.tick();
-                continue;
-            }
-            WaitOutcome::Notified => {}
+        if bus.sleep(period) == WaitOutcome::Interrupted {
+            break;
         }
-        // Every sample counts here (the filters and the online fit need them all).
-        let mut batch = [SensorSample::default(); 64];
-        let mut n = 0;
+        let mut n = 0u64;
         sensors.drain(|s| {
-            if n < batch.len() {
-                batch[n] = s;
-                n += 1;
-            }
-        })?;
-        for s in &batch[..n] {
-            let e = est.step(s);
+            let e = est.step(&s);
             if let Err(err) = out.publish(e) {
                 tracing::warn!("estimate publish failed: {err}");
             }
+            n += 1;
+        })?;
+        for _ in 0..n {
             health.cycle();
         }
+        health.tick();
     }
     health.set_state(Health::STOPPING);
     Ok(())

@@ -1,0 +1,78 @@
+//! `vsj-rig-sim`: the simulated rig (plant, sensors, firmware) on a pty, paced in real
+//! time. Prints `pty <slave path> link <link path>` on stdout once the device is ready;
+//! stops on SIGINT/SIGTERM. The loop is `vsj_nodes::rig_sim::run`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use vsj_nodes::rig_sim::{self, RigSimOptions};
+
+#[path = "../common.rs"]
+mod common;
+
+/// The simulated rig firmware on a pseudo-terminal: one sensor frame per cycle, paced at
+/// the rig file's baud rate; command frames drive the simulated motors.
+#[derive(Debug, Parser)]
+#[command(name = "vsj-rig-sim", version)]
+struct Cli {
+    /// Instance name [env: VSJ_INSTANCE] [default: default].
+    #[arg(long, value_name = "NAME")]
+    instance: Option<String>,
+    /// Rig parameter file (physics, serial.baud).
+    #[arg(long, value_name = "FILE", default_value = "config/rig.toml")]
+    rig: PathBuf,
+    /// Simulator file (rates, sensors, firmware, faults).
+    #[arg(long, value_name = "FILE", default_value = "config/sim.toml")]
+    sim: PathBuf,
+    /// Where to link the pty [default: /tmp/vsj-run/<instance>/rig.pty].
+    #[arg(long, value_name = "PATH")]
+    link: Option<PathBuf>,
+    /// Chance that a sensor frame gets one byte flipped on the line (overrides
+    /// faults.corrupt_probability of the simulator file).
+    #[arg(long, value_name = "P", value_parser = parse_probability)]
+    corrupt_probability: Option<f64>,
+    /// Sensor frames per second (overrides timing.frame_rate_hz; the integration rate
+    /// is raised to a multiple of it if needed).
+    #[arg(long, value_name = "HZ")]
+    frame_rate: Option<u32>,
+}
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(format!("`{s}` is not a probability in [0, 1]")),
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    let instance = common::instance(cli.instance.as_deref()).context("--instance")?;
+    let rig = vsj_model::RigParams::load(&common::resolve_config(&cli.rig)).context("rig file")?;
+    let sim_file = common::resolve_config(&cli.sim);
+    let mut sim = vsj_sim::SimConfig::load(&sim_file).context("simulator file")?;
+    if let Some(rate) = cli.frame_rate {
+        anyhow::ensure!(
+            (1..=100_000).contains(&rate),
+            "--frame-rate must be within 1..=100000 Hz"
+        );
+        let t = &mut sim.timing;
+        t.frame_rate_hz = rate;
+        t.physics_rate_hz = t.physics_rate_hz.max(10_000).div_ceil(rate) * rate;
+        sim.validate(&sim_file).context("--frame-rate")?;
+    }
+    let mut opts = RigSimOptions::new(instance, rig, sim);
+    if let Some(link) = cli.link {
+        opts.link = link;
+    }
+    opts.corrupt_probability = cli.corrupt_probability;
+    let summary = rig_sim::run(opts)?;
+    tracing::info!("stopped: {summary}");
+    Ok(())
+}
+
+fn main() {
+    common::init_tracing();
+    if let Err(e) = run(Cli::parse()) {
+        common::exit_with(&e);
+    }
+}
