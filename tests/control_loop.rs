@@ -24,7 +24,13 @@ impl Observer {
         let bus = Bus::open(instance, "test-observer").expect("bus");
         let truth = bus.subscriber::<SimTruth>().expect("truth");
         let estimate = bus.subscriber::<StiffnessEstimate>().expect("estimate");
-        Observer { bus, truth, estimate, truths: Vec::new(), estimates: Vec::new() }
+        Observer {
+            bus,
+            truth,
+            estimate,
+            truths: Vec::new(),
+            estimates: Vec::new(),
+        }
     }
 
     fn collect_for(&mut self, d: Duration) {
@@ -43,15 +49,33 @@ impl Observer {
 
     /// The last truth sample at or before rig time `t_us`, and the estimate of the same cycle.
     fn at(&self, t_us: u64) -> (SimTruth, StiffnessEstimate) {
-        let t = *self.truths.iter().rev().find(|t| t.rig_time_us <= t_us).expect("truth at that time");
-        let e = *self.estimates.iter().rev().find(|e| e.seq <= t.seq).expect("estimate at that time");
+        let t = *self
+            .truths
+            .iter()
+            .rev()
+            .find(|t| t.rig_time_us <= t_us)
+            .expect("truth at that time");
+        let e = *self
+            .estimates
+            .iter()
+            .rev()
+            .find(|e| e.seq <= t.seq)
+            .expect("estimate at that time");
         (t, e)
     }
 }
 
 fn setpoint(stack: &Stack, deg: f64, k: f64) -> std::process::Output {
     vsj(
-        &["setpoint", "--theta-j", &format!("{deg}deg"), "--stiffness", &k.to_string(), "--instance", stack.instance.as_str()],
+        &[
+            "setpoint",
+            "--theta-j",
+            &format!("{deg}deg"),
+            "--stiffness",
+            &k.to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
         Duration::from_secs(20),
     )
 }
@@ -60,18 +84,28 @@ fn setpoint(stack: &Stack, deg: f64, k: f64) -> std::process::Output {
 fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected() {
     let mut stack = Stack::start("loop", &config("launch.toml"));
     let long = Duration::from_secs(60);
-    stack.wait_running(&[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)], long);
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        long,
+    );
     let mut obs = Observer::new(&stack.instance);
     // Start-up: the strings are wound from slack to the initial 0 deg, 7 N m/rad.
     wait_for(long, "start-up at 7 N m/rad", || {
         obs.collect_for(Duration::from_millis(200));
-        obs.truths.last().filter(|t| (t.stiffness - 7.0).abs() < 0.2 && t.motors_enabled == 3).map(|_| ())
+        obs.truths
+            .last()
+            .filter(|t| (t.stiffness - 7.0).abs() < 0.2 && t.motors_enabled == 3)
+            .map(|_| ())
     });
 
     for (deg, k) in [(20.0, 7.0), (-40.0, 12.0)] {
         let t0 = obs.now_us();
         let out = setpoint(&stack, deg, k);
-        assert!(out.status.success(), "setpoint {deg} deg {k}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "setpoint {deg} deg {k}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         assert!(String::from_utf8_lossy(&out.stdout).contains("accepted"));
         obs.collect_for(Duration::from_millis(200));
         wait_for(long, "3 s of rig time", || {
@@ -80,11 +114,23 @@ fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected(
         });
         let (t, e) = obs.at(t0 + 3_000_000);
         let angle_err = (t.theta_j.to_degrees() - deg).abs();
-        assert!(angle_err < 0.5, "{deg} deg: joint at {:.3} deg 3 s after the setpoint", t.theta_j.to_degrees());
-        assert!(e.valid & StiffnessEstimate::FORCE_MODEL_VALID != 0, "force-model estimate valid");
+        assert!(
+            angle_err < 0.5,
+            "{deg} deg: joint at {:.3} deg 3 s after the setpoint",
+            t.theta_j.to_degrees()
+        );
+        assert!(
+            e.valid & StiffnessEstimate::FORCE_MODEL_VALID != 0,
+            "force-model estimate valid"
+        );
         let vs_truth = (e.force_model - t.stiffness).abs() / t.stiffness;
         let vs_target = (e.force_model - k).abs() / k;
-        assert!(vs_truth < 0.03, "force estimate {:.3} vs truth {:.3}", e.force_model, t.stiffness);
+        assert!(
+            vs_truth < 0.03,
+            "force estimate {:.3} vs truth {:.3}",
+            e.force_model,
+            t.stiffness
+        );
         assert!(vs_target < 0.03, "force estimate {:.3} vs requested {k}", e.force_model);
         eprintln!(
             "{deg} deg, {k} N m/rad: after 3 s joint {:.3} deg, truth {:.3}, force estimate {:.3}, position estimate {:.3} N m/rad",
@@ -101,12 +147,19 @@ fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected(
     let out = setpoint(&stack, 60.0, 5.0);
     assert!(!out.status.success(), "an infeasible setpoint must fail");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("rejected") && err.contains("below") && err.contains("feasible range"), "{err}");
+    assert!(
+        err.contains("rejected") && err.contains("below") && err.contains("feasible range"),
+        "{err}"
+    );
     obs.collect_for(Duration::from_millis(1500));
     let after: Vec<&SimTruth> = obs.truths.iter().filter(|t| t.rig_time_us > before).collect();
     assert!(after.len() > 500, "truth kept flowing");
     for t in after {
-        assert!((t.theta_j - held.theta_j).abs() < 0.2f64.to_radians(), "joint moved to {:.3} deg", t.theta_j.to_degrees());
+        assert!(
+            (t.theta_j - held.theta_j).abs() < 0.2f64.to_radians(),
+            "joint moved to {:.3} deg",
+            t.theta_j.to_degrees()
+        );
     }
     let status = stack.status().expect("status");
     assert!((status["setpoint"]["theta_j"].as_f64().expect("setpoint") - (-40f64).to_radians()).abs() < 1e-9);

@@ -29,6 +29,8 @@ const LONG: Duration = Duration::from_secs(60);
 /// the dashboards started in it, killed by pid if still alive.
 struct Tmux {
     socket: String,
+    /// The socket file, removed after the server is killed.
+    socket_path: Option<String>,
     instance: Instance,
     dashes: Vec<u32>,
 }
@@ -44,6 +46,7 @@ impl Tmux {
             .is_ok_and(|s| s.success());
         ok.then(|| Tmux {
             socket: format!("vsj-{instance}"),
+            socket_path: None,
             instance: instance.clone(),
             dashes: Vec::new(),
         })
@@ -83,6 +86,7 @@ impl Tmux {
         let (w, h) = (size.0.to_string(), size.1.to_string());
         if self.dashes.is_empty() {
             self.ok(&["new-session", "-d", "-s", "dash", "-n", name, "-x", &w, "-y", &h, &cmd]);
+            self.socket_path = Some(self.display("dash", "#{socket_path}"));
         } else {
             self.ok(&["new-window", "-d", "-t", "dash", "-n", name, &cmd]);
         }
@@ -101,7 +105,9 @@ impl Tmux {
     }
 
     fn display(&self, target: &str, format: &str) -> String {
-        self.ok(&["display-message", "-p", "-t", target, format]).trim().to_owned()
+        self.ok(&["display-message", "-p", "-t", target, format])
+            .trim()
+            .to_owned()
     }
 
     /// Waits until the pane shows `what`; returns the screen.
@@ -129,9 +135,15 @@ impl Drop for Tmux {
                 eprintln!("---- tmux window {name}:\n{}", String::from_utf8_lossy(&out.stdout));
             }
             let err = std::env::temp_dir().join(format!("vsj-dash-{}.err", self.instance));
-            eprintln!("---- vsj-dash stderr:\n{}", std::fs::read_to_string(&err).unwrap_or_default());
+            eprintln!(
+                "---- vsj-dash stderr:\n{}",
+                std::fs::read_to_string(&err).unwrap_or_default()
+            );
         }
         let _ = self.run(&["kill-server"]);
+        if let Some(path) = &self.socket_path {
+            let _ = std::fs::remove_file(path);
+        }
         for &pid in &self.dashes {
             if !gone(pid) && runs_in(pid, &self.instance) {
                 let _ = send_signal(pid, Signal::Kill);
@@ -176,7 +188,9 @@ fn matches_status(screen: &str, before: &Value, after: &Value) -> Result<(), Str
     );
     let tol = 5.0;
     if !(theta >= t0.min(t1) - tol && theta <= t0.max(t1) + tol) {
-        return Err(format!("joint {theta} deg on the screen, status said {t0:.2} and {t1:.2} deg"));
+        return Err(format!(
+            "joint {theta} deg on the screen, status said {t0:.2} and {t1:.2} deg"
+        ));
     }
     for p in after["processes"].as_array().into_iter().flatten() {
         let name = p["name"].as_str().unwrap_or_default();
@@ -219,7 +233,11 @@ fn dash_shows_the_live_stack_resizes_and_restores_the_terminal() {
     tmux.start_dash("main", "LANG=C.UTF-8", "", (100, 30));
     let main = "dash:main";
     tmux.wait_screen(main, "LIVE", LONG);
-    assert_eq!(tmux.display(main, "#{alternate_on}"), "1", "the dash uses the alternate screen");
+    assert_eq!(
+        tmux.display(main, "#{alternate_on}"),
+        "1",
+        "the dash uses the alternate screen"
+    );
 
     // The screen shows what `vsj status` reports.
     let mut last = String::new();
@@ -238,7 +256,10 @@ fn dash_shows_the_live_stack_resizes_and_restores_the_terminal() {
         std::thread::sleep(Duration::from_millis(300));
     }
     let screen = matched.unwrap_or_else(|| panic!("the screen never matched vsj status: {last}"));
-    assert!(screen.contains('│') || screen.contains('─'), "a UTF-8 locale gets box lines:\n{screen}");
+    assert!(
+        screen.contains('│') || screen.contains('─'),
+        "a UTF-8 locale gets box lines:\n{screen}"
+    );
     for name in &names {
         assert!(screen.contains(name.as_str()), "{name} missing:\n{screen}");
     }
@@ -260,7 +281,16 @@ fn dash_shows_the_live_stack_resizes_and_restores_the_terminal() {
         // The right border of the top panels sits in column 80 once redrawn.
         (fits && lines.get(1).is_some_and(|l| l.chars().count() == 80) && s.contains("q quit")).then_some(s)
     });
-    for what in ["LIVE", "Joint", "Stiffness", "Motors", "frames", "Processes", "Events", "q quit  p pause"] {
+    for what in [
+        "LIVE",
+        "Joint",
+        "Stiffness",
+        "Motors",
+        "frames",
+        "Processes",
+        "Events",
+        "q quit  p pause",
+    ] {
         assert!(screen.contains(what), "{what} missing at 80x24:\n{screen}");
     }
     let seq1 = number_after(&screen, "seq ").expect("seq at 80x24");
@@ -279,10 +309,17 @@ fn dash_shows_the_live_stack_resizes_and_restores_the_terminal() {
     // q: the dash exits 0, the terminal is restored, the pane (its shell) lives on.
     tmux.ok(&["send-keys", "-t", main, "q"]);
     let screen = tmux.wait_screen(main, "vsj-dash exited 0", LONG);
-    assert_eq!(tmux.display(main, "#{alternate_on}"), "0", "alternate screen left:\n{screen}");
+    assert_eq!(
+        tmux.display(main, "#{alternate_on}"),
+        "0",
+        "alternate screen left:\n{screen}"
+    );
     assert_eq!(tmux.display(main, "#{cursor_flag}"), "1", "cursor shown");
     assert_eq!(tmux.display(main, "#{pane_dead}"), "0", "the pane is alive");
-    assert!(!screen.contains("Processes"), "the dashboard is gone from the screen:\n{screen}");
+    assert!(
+        !screen.contains("Processes"),
+        "the dashboard is gone from the screen:\n{screen}"
+    );
     let dash = tmux.dashes[0];
     wait_for(LONG, "the dash process to be gone", || gone(dash).then_some(()));
 }

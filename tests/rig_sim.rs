@@ -14,7 +14,7 @@ use std::sync::{Mutex, MutexGuard, mpsc};
 use std::time::{Duration, Instant};
 
 use serial2::SerialPort;
-use vsj_bus::{Bus, Instance, SimTruth, Subscriber};
+use vsj_bus::{Bus, ExternalTorque, Instance, SimTruth, Subscriber};
 use vsj_model::RigParams;
 use vsj_sim::SimConfig;
 use vsj_wire::{
@@ -283,6 +283,67 @@ fn frames_arrive_paced_at_1khz_without_gaps_and_sigterm_exits_cleanly() {
     );
 }
 
+#[test]
+fn a_host_that_stops_reading_or_reopens_the_pty_does_not_stall_the_rig() {
+    let _one = one_at_a_time();
+    let sim = Sim::start("rigsim-stall", &[]);
+    let mut host = Host::open(&sim.pty);
+    let (before, _) = host.expect_next();
+
+    // Stop reading long enough for the pty buffer (tens of KB) to fill: the rig drops
+    // frames instead of blocking, and keeps time.
+    std::thread::sleep(Duration::from_millis(2500));
+    let resumed = Instant::now();
+    let mut prev = before;
+    let mut jumped = None;
+    let mut newest = before;
+    while resumed.elapsed() < Duration::from_millis(1500) {
+        if let Some((h, _)) = host.next(Duration::from_millis(100)) {
+            if h.seq != prev.seq.wrapping_add(1) {
+                assert!(jumped.is_none(), "a second gap, after frame {}", prev.seq);
+                jumped = Some((prev, h));
+            }
+            prev = h;
+            newest = h;
+        }
+    }
+    let (last_buffered, first_after) = jumped.expect("frames were dropped while the host did not read");
+    eprintln!(
+        "stalled host: frames {}..={} buffered, then {} (rig time {} -> {} us); newest {} at {} us; {:?}",
+        before.seq,
+        last_buffered.seq,
+        first_after.seq,
+        last_buffered.time_us,
+        first_after.time_us,
+        newest.seq,
+        newest.time_us,
+        host.counters()
+    );
+    // The rig clock went on while frames were dropped (the loop was not blocked): the
+    // newest frame is about 4 s of rig time after the first.
+    assert!(
+        newest.time_us - before.time_us > 3_000_000,
+        "rig time advanced only {} us in 4 s",
+        newest.time_us - before.time_us
+    );
+    // At most one partial frame was cut off when the buffer filled.
+    assert!(host.counters().rejected() <= 1, "{:?}", host.counters());
+
+    // Close the pty and open it again: frames flow again, cleanly from the first byte.
+    drop(host);
+    std::thread::sleep(Duration::from_millis(200));
+    let mut host = Host::open(&sim.pty);
+    let (h, _) = host.expect_next();
+    assert!(h.seq > newest.seq, "seq {} after {}", h.seq, newest.seq);
+    let mut prev = h;
+    for _ in 0..200 {
+        let (h, _) = host.expect_next();
+        assert_eq!(h.seq, prev.seq.wrapping_add(1), "sequence gap after frame {}", prev.seq);
+        prev = h;
+    }
+    assert_eq!(host.counters().rejected(), 0, "{:?}", host.counters());
+}
+
 /// theta(t) of a motor with inertia `j`, viscous friction `b` and no load under a
 /// constant torque `tau`, from `theta0`, `omega0` at t = 0.
 fn motor_angle(j: f64, b: f64, tau: f64, theta0: f64, omega0: f64, t: f64) -> f64 {
@@ -495,6 +556,24 @@ fn a_commanded_torque_moves_the_motor_as_the_model_predicts_and_the_watchdog_dis
         assert_eq!((t.motors_enabled, t.watchdog_tripped, t.torque_a), (0, 1, 0.0), "{t:?}");
     }
     assert!(rejected > 0, "the refused enables are reported as COMMAND_REJECTED");
+
+    // An external torque published on the bus reaches the simulated link.
+    let push = bus.publisher::<ExternalTorque>().expect("ExternalTorque publisher");
+    push.publish(ExternalTorque {
+        stamp_ns: vsj_bus::monotonic_ns(),
+        tau_e: 0.25,
+    })
+    .expect("publish ExternalTorque");
+    let mut frames = 0;
+    loop {
+        let (h, _) = host.expect_next();
+        if truths.get(h.seq).tau_e == 0.25 {
+            break;
+        }
+        frames += 1;
+        assert!(frames < 500, "SimTruth.tau_e never became 0.25");
+    }
+    drop(push);
     drop(truths);
     drop(bus);
 }

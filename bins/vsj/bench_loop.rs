@@ -123,10 +123,10 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
     let mut launcher = Launcher::new(&config, &instance, LaunchOptions::new(bin_dir, rig, launch_dir))?;
     let timing = launcher.bus().subscriber::<CycleTiming>()?;
     // A subscriber of its own, woken by vsj-io's event like a controller is.
-    let recording = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let record_flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let watcher = {
-        let (instance, recording, stop) = (instance.clone(), recording.clone(), stop.clone());
+        let (instance, record_flag, stop) = (instance.clone(), record_flag.clone(), stop.clone());
         std::thread::spawn(move || -> anyhow::Result<Vec<u64>> {
             use std::sync::atomic::Ordering;
             let bus = vsj_bus::Bus::open(&instance, "vsj-bench-watch")?;
@@ -138,7 +138,7 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
                     break;
                 }
                 let now = vsj_bus::monotonic_ns();
-                let rec = recording.load(Ordering::Relaxed);
+                let rec = record_flag.load(Ordering::Relaxed);
                 sensors.drain(|s| {
                     if rec {
                         seen.push(now.saturating_sub(s.host_rx_ns));
@@ -188,7 +188,7 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
                     .filter_map(|e| cpu_ticks(e.pid).map(|t| (e.name_str().to_string(), e.pid, t)))
                     .collect();
                 window = Some((Instant::now(), procs));
-                recording.store(true, std::sync::atomic::Ordering::Relaxed);
+                record_flag.store(true, std::sync::atomic::Ordering::Relaxed);
             }
             Some((t0, procs)) if t0.elapsed().as_secs_f64() >= a.seconds => {
                 measured = t0.elapsed();
@@ -202,7 +202,7 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
                             .map_or(f64::NAN, |t1| 100.0 * t1.saturating_sub(*t) as f64 / CLK_TCK / secs),
                     })
                     .collect();
-                recording.store(false, std::sync::atomic::Ordering::Relaxed);
+                record_flag.store(false, std::sync::atomic::Ordering::Relaxed);
                 return ControlFlow::Break(());
             }
             _ => {}

@@ -230,4 +230,3 @@ pub fn wait_data_flowing(stack: &mut Stack, after: u64, timeout: Duration) -> u6
         }
     })
 }
-

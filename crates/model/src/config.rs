@@ -89,25 +89,41 @@ impl Calibration {
     /// Motor angle (rad) from encoder counts of motor A (`b == false`) or B.
     #[inline]
     pub fn motor_angle(&self, counts: i32, b: bool) -> f64 {
-        let zero = if b { self.encoder_b_zero_counts } else { self.encoder_a_zero_counts };
+        let zero = if b {
+            self.encoder_b_zero_counts
+        } else {
+            self.encoder_a_zero_counts
+        };
         (f64::from(counts) - f64::from(zero)) * std::f64::consts::TAU / self.encoder_counts_per_rev
     }
     /// Encoder counts for a motor angle (rad): the inverse of [`Calibration::motor_angle`].
     #[inline]
     pub fn motor_counts(&self, theta: f64, b: bool) -> i32 {
-        let zero = if b { self.encoder_b_zero_counts } else { self.encoder_a_zero_counts };
+        let zero = if b {
+            self.encoder_b_zero_counts
+        } else {
+            self.encoder_a_zero_counts
+        };
         saturate_i32((theta * self.encoder_counts_per_rev / std::f64::consts::TAU).round() + f64::from(zero))
     }
     /// String force (N) from force sensor counts of side A (`b == false`) or B.
     #[inline]
     pub fn force(&self, counts: i32, b: bool) -> f64 {
-        let zero = if b { self.force_b_zero_counts } else { self.force_a_zero_counts };
+        let zero = if b {
+            self.force_b_zero_counts
+        } else {
+            self.force_a_zero_counts
+        };
         (f64::from(counts) - f64::from(zero)) * self.force_newtons_per_count
     }
     /// Force sensor counts for a force (N): the inverse of [`Calibration::force`].
     #[inline]
     pub fn force_counts(&self, force: f64, b: bool) -> i32 {
-        let zero = if b { self.force_b_zero_counts } else { self.force_a_zero_counts };
+        let zero = if b {
+            self.force_b_zero_counts
+        } else {
+            self.force_a_zero_counts
+        };
         saturate_i32((force / self.force_newtons_per_count).round() + f64::from(zero))
     }
     /// Joint angle (rad) from joint sensor counts.
@@ -360,7 +376,10 @@ impl RigParams {
         c.positive("calibration.joint_rad_per_count", cal.joint_rad_per_count);
         c.positive("calibration.torque_nm_per_count", cal.torque_nm_per_count);
         if cal.torque_nm_per_count > 0.0 && m.torque_max_nm / cal.torque_nm_per_count > f64::from(i32::MAX) {
-            c.fail("calibration.torque_nm_per_count", "too small: the torque limit would overflow the 32-bit DAC value");
+            c.fail(
+                "calibration.torque_nm_per_count",
+                "too small: the torque limit would overflow the 32-bit DAC value",
+            );
         }
         if self.serial.port.trim().is_empty() {
             c.fail("serial.port", "must name a device (e.g. /dev/ttyUSB0) or \"sim\"");
@@ -375,7 +394,10 @@ impl RigParams {
         c.non_negative("io.hold.kd", self.io.hold.kd);
         c.positive("io.hold.torque_limit_nm", self.io.hold.torque_limit_nm);
         if self.io.hold.torque_limit_nm > m.torque_max_nm {
-            c.fail("io.hold.torque_limit_nm", format!("must not exceed motor.torque_max_nm = {}", m.torque_max_nm));
+            c.fail(
+                "io.hold.torque_limit_nm",
+                format!("must not exceed motor.torque_max_nm = {}", m.torque_max_nm),
+            );
         }
         if !c.ok() {
             return; // the geometric checks below assume positive values
