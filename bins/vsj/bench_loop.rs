@@ -86,6 +86,9 @@ struct BenchLoopOut {
     total_cpu_percent_of_one_core: f64,
 }
 
+/// A process's CPU time at the start of the measured window: name, pid, clock ticks.
+type CpuMark = (String, u32, u64);
+
 /// CPU time (user + system) of `pid` in clock ticks.
 fn cpu_ticks(pid: u32) -> Option<u64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
@@ -156,7 +159,7 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
     let mut latencies: Vec<u64> = Vec::with_capacity((a.seconds * f64::from(a.rate) * 1.1) as usize);
     let (mut missed, mut hold, mut gaps, mut last_seq) = (0u64, 0u64, 0u64, None::<u64>);
     let mut running_since: Option<Instant> = None;
-    let mut window: Option<(Instant, Vec<(String, u32, u64)>)> = None;
+    let mut window: Option<(Instant, Vec<CpuMark>)> = None;
     let mut cpu: Vec<ProcessCpu> = Vec::new();
     let mut measured = Duration::ZERO;
     let result = launcher.run(|l| {

@@ -10,6 +10,7 @@
 //!
 //! [`LowPass`] filters each against sensor noise.
 
+use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 use vsj_model::JointModel;
 
@@ -109,8 +110,8 @@ const N: usize = 4;
 #[derive(Debug, Clone, PartialEq)]
 pub struct OnlineStiffness {
     lambda: f64,
-    theta: [f64; N],
-    p: [[f64; N]; N],
+    theta: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
     origin: Option<[f64; 3]>,
     noise_var: f64,
     max_rel_std: f64,
@@ -122,14 +123,10 @@ impl OnlineStiffness {
     /// `1/(1 - lambda)` samples) that reports valid below `max_rel_std` relative error.
     pub fn new(lambda: f64, max_rel_std: f64) -> OnlineStiffness {
         let lambda = if lambda > 0.0 && lambda <= 1.0 { lambda } else { 0.999 };
-        let mut p = [[0.0; N]; N];
-        for (d, row) in p.iter_mut().enumerate() {
-            row[d] = 1e4;
-        }
         OnlineStiffness {
             lambda,
-            theta: [0.0; N],
-            p,
+            theta: SVector::zeros(),
+            p: SMatrix::identity() * 1e4,
             origin: None,
             noise_var: 0.0,
             max_rel_std,
@@ -145,24 +142,14 @@ impl OnlineStiffness {
         }
         // Angles relative to the first sample keep the regression well conditioned.
         let o = *self.origin.get_or_insert([theta_j, theta_a, theta_b]);
-        let phi = [theta_j - o[0], theta_a - o[1], theta_b - o[2], 1.0];
-        let mut pphi = [0.0; N];
-        for (r, out) in pphi.iter_mut().enumerate() {
-            *out = (0..N).map(|c| self.p[r][c] * phi[c]).sum();
-        }
-        let denom = self.lambda + (0..N).map(|r| phi[r] * pphi[r]).sum::<f64>();
-        let err = tau_net - (0..N).map(|r| self.theta[r] * phi[r]).sum::<f64>();
-        for r in 0..N {
-            self.theta[r] += pphi[r] / denom * err;
-        }
+        let phi = SVector::<f64, N>::new(theta_j - o[0], theta_a - o[1], theta_b - o[2], 1.0);
+        let pphi = self.p * phi;
+        let denom = self.lambda + phi.dot(&pphi);
+        let err = tau_net - self.theta.dot(&phi);
+        self.theta += pphi * (err / denom);
         // Without excitation P grows as 1/lambda^n: stop forgetting past a bound.
-        let trace: f64 = (0..N).map(|d| self.p[d][d]).sum();
-        let forget = if trace < 1e8 { self.lambda } else { 1.0 };
-        for r in 0..N {
-            for c in 0..N {
-                self.p[r][c] = (self.p[r][c] - pphi[r] * pphi[c] / denom) / forget;
-            }
-        }
+        let forget = if self.p.trace() < 1e8 { self.lambda } else { 1.0 };
+        self.p = (self.p - pphi * pphi.transpose() / denom) / forget;
         // Exponentially weighted residual variance (a priori error, scaled).
         let a = 1.0 - self.lambda;
         let e2 = err * err * self.lambda / denom;
@@ -179,7 +166,7 @@ impl OnlineStiffness {
     pub fn estimate(&self) -> OnlineEstimate {
         let k = -self.theta[0];
         // Var(k) ~ sigma^2 * P00 * (1 - lambda) for an exponentially weighted fit.
-        let std = (self.noise_var * self.p[0][0] * (1.0 - self.lambda).max(1e-6))
+        let std = (self.noise_var * self.p[(0, 0)] * (1.0 - self.lambda).max(1e-6))
             .max(0.0)
             .sqrt();
         OnlineEstimate {

@@ -393,7 +393,7 @@ impl Bridge {
         }
     }
 
-    fn to_sample(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
+    fn make_sample(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
         let mut io_flags = 0;
         if self.hold.active {
             io_flags |= SensorSample::HOLD_ACTIVE;
@@ -494,7 +494,7 @@ impl Bridge {
 
     /// Handle one sensor frame; returns the command frame bytes to send.
     fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64, rx: Instant) -> usize {
-        let sample = self.to_sample(header, body, host_rx_ns);
+        let sample = self.make_sample(header, body, host_rx_ns);
         if let Err(e) = self.sensors.publish_and_notify(sample) {
             tracing::warn!("sensor publish failed: {e}");
         }
