@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod bench_ipc;
 mod bench_loop;
 mod echo;
 mod model_cmd;
@@ -63,6 +64,12 @@ enum Command {
 enum BenchCommand {
     /// The real process set on the simulator: per-cycle latency, missed deadlines, CPU.
     Loop(bench_loop::BenchLoopArgs),
+    /// The same payload ping-pong between two processes over iceoryx2 and over a Unix
+    /// socket, event-driven and polling: the middleware's cost beside a baseline.
+    Ipc(bench_ipc::BenchIpcArgs),
+    /// The peer process of `vsj bench ipc` (started by it).
+    #[command(hide = true)]
+    IpcPeer(bench_ipc::PeerArgs),
 }
 
 /// The instance from `--instance`, else `$VSJ_INSTANCE`, else `default`.
@@ -93,6 +100,11 @@ fn main() -> ExitCode {
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
         Command::Bench(BenchCommand::Loop(a)) => bench_loop::bench_loop(&rig, &a, out),
+        Command::Bench(BenchCommand::Ipc(mut a)) => {
+            a.instance = a.instance.or(cli.instance.clone());
+            bench_ipc::run(&a, out.json, &["bench", "ipc-peer"])
+        }
+        Command::Bench(BenchCommand::IpcPeer(a)) => bench_ipc::peer(&a),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
     };
     match result {

@@ -1,0 +1,192 @@
+//! End to end, issue 3's faults on the serial line, under `vsj up` with real processes:
+//! corruption counted as CRC errors while samples keep flowing, the simulator killed and
+//! restarted (vsj-io reports the port lost, then reconnects by itself), and vsj-io
+//! killed (the simulated firmware's watchdog disables the motors within 50 ms, seen in
+//! the ground truth), plus the sample stream: consecutive sequence numbers at 1 kHz.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use vsj_bus::{Bus, IoStatus, SensorSample, SimTruth};
+use vsj_launch::{Signal, send_signal};
+
+mod common;
+use common::*;
+
+fn pid_of(status: &Value, name: &str) -> u32 {
+    Stack::process(status, name)
+        .and_then(|p| p["pid"].as_u64())
+        .and_then(|p| u32::try_from(p).ok())
+        .unwrap_or_else(|| panic!("no pid for {name} in {status}"))
+}
+
+/// A launch file like the shipped one, with extra arguments for the simulator.
+fn launch_with_sim_args(dir: &std::path::Path, extra: &[&str]) -> PathBuf {
+    let text = std::fs::read_to_string(config("launch.toml")).expect("launch.toml");
+    let marker = "args = [\"--rig\", \"{rig}\", \"--sim\", \"{launch_dir}/sim.toml\"]";
+    assert!(text.contains(marker), "launch.toml layout changed");
+    let extra: Vec<String> = extra.iter().map(|a| format!(", \"{a}\"")).collect();
+    let replaced = text.replace(
+        marker,
+        &format!(
+            "args = [\"--rig\", \"{{rig}}\", \"--sim\", \"{}/sim.toml\"{}]",
+            config("").display(),
+            extra.concat()
+        ),
+    );
+    let replaced = replaced.replace("{launch_dir}", &config("").display().to_string());
+    let path = dir.join("launch.toml");
+    std::fs::write(&path, replaced).expect("write launch file");
+    path
+}
+
+#[test]
+fn samples_arrive_at_the_rate_without_gaps_and_corruption_is_counted() {
+    let dir = std::env::temp_dir().join(format!("vsj-io-faults-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let launch = launch_with_sim_args(&dir, &["--corrupt-probability", "0.02"]);
+    let mut stack = Stack::start("iocorrupt", &launch);
+    stack.wait_running(&[("rig-sim", 0), ("io", 0)], Duration::from_secs(60));
+    let bus = Bus::open(&stack.instance, "test-sensors").expect("bus");
+    let sensors = bus.subscriber::<SensorSample>().expect("sensors");
+    let _ = bus.sleep(Duration::from_millis(200));
+    sensors.drain(|_| {}).expect("drain");
+    let mut got: Vec<SensorSample> = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) {
+        sensors.drain(|s| got.push(s)).expect("drain");
+        let _ = bus.sleep(Duration::from_millis(20));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(got.len() > 1000, "{} samples in 5 s", got.len());
+    let span_s = (got[got.len() - 1].rig_time_us - got[0].rig_time_us) as f64 * 1e-6;
+    let rate = (got.len() - 1) as f64 / span_s;
+    // 2 % of frames are corrupted on purpose: those cycles are missing, counted, and
+    // the stream resynchronises at once.
+    assert!(rate > 950.0 && rate < 1001.0, "rate {rate} Hz");
+    let gaps: u64 = got.windows(2).map(|w| w[1].seq - w[0].seq - 1).sum();
+    let status = stack.status().expect("status");
+    let crc = status["io"]["crc_errors"].as_u64().expect("crc_errors");
+    assert!(crc > 0, "corruption counted as CRC errors: {}", status["io"]);
+    assert!(status["io"]["resyncs"].as_u64().expect("resyncs") > 0);
+    assert!(
+        gaps > 0 && gaps < got.len() as u64 / 10,
+        "gaps {gaps} from corrupted frames only"
+    );
+    eprintln!(
+        "{} samples at {rate:.1} Hz over {span_s:.2} s; {gaps} corrupted frames dropped; io: {}",
+        got.len(),
+        status["io"]
+    );
+}
+
+#[test]
+fn clean_line_has_no_sequence_gaps() {
+    let mut stack = Stack::start("ioclean", &config("launch.toml"));
+    stack.wait_running(&[("rig-sim", 0), ("io", 0)], Duration::from_secs(60));
+    let bus = Bus::open(&stack.instance, "test-sensors").expect("bus");
+    let sensors = bus.subscriber::<SensorSample>().expect("sensors");
+    let _ = bus.sleep(Duration::from_millis(200));
+    sensors.drain(|_| {}).expect("drain");
+    let mut got: Vec<SensorSample> = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(5) {
+        sensors.drain(|s| got.push(s)).expect("drain");
+        let _ = bus.sleep(Duration::from_millis(20));
+    }
+    assert!(got.len() > 4000, "{} samples in 5 s", got.len());
+    let gaps: Vec<(u64, u64)> = got
+        .windows(2)
+        .filter(|w| w[1].seq != w[0].seq + 1)
+        .map(|w| (w[0].seq, w[1].seq))
+        .collect();
+    assert!(gaps.is_empty(), "sequence gaps: {gaps:?}");
+    let span_s = (got[got.len() - 1].rig_time_us - got[0].rig_time_us) as f64 * 1e-6;
+    let rate = (got.len() - 1) as f64 / span_s;
+    assert!((rate - 1000.0).abs() < 1.0, "rate {rate} Hz on the rig clock");
+}
+
+#[test]
+fn a_killed_simulator_is_a_lost_port_and_vsj_io_reconnects_by_itself() {
+    let mut stack = Stack::start("iosimkill", &config("launch.toml"));
+    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0)], Duration::from_secs(60));
+    let (sim, io) = (pid_of(&s, "rig-sim"), pid_of(&s, "io"));
+    let bus = Bus::open(&stack.instance, "test-io-status").expect("bus");
+    let io_status = bus.subscriber::<IoStatus>().expect("io status");
+    let _ = bus.sleep(Duration::from_millis(300));
+    io_status.drain(|_| {}).expect("drain");
+    send_signal(sim, Signal::Kill).expect("kill -9 rig-sim");
+    // vsj-io sees the port go away and says so (IoStatus at 10 Hz), without exiting.
+    let mut states = Vec::new();
+    wait_for(Duration::from_secs(10), "io reports the port lost", || {
+        io_status.drain(|i| states.push(i.port_state)).ok()?;
+        let _ = bus.sleep(Duration::from_millis(20));
+        states
+            .iter()
+            .any(|&p| p == IoStatus::LOST || p == IoStatus::RECONNECTING)
+            .then_some(())
+    });
+    // The launcher restarts the simulator; vsj-io reconnects on its own.
+    let s = stack.wait_running(&[("rig-sim", 1), ("io", 0)], Duration::from_secs(60));
+    assert_eq!(pid_of(&s, "io"), io, "vsj-io never exited");
+    let frames0 = wait_for(Duration::from_secs(30), "io connected again", || {
+        let s = stack.status()?;
+        (s["io"]["port"] == "connected")
+            .then(|| s["io"]["frames_ok"].as_u64())
+            .flatten()
+    });
+    wait_for(Duration::from_secs(30), "frames flowing after reconnect", || {
+        let s = stack.status()?;
+        (s["io"]["frames_ok"].as_u64()? > frames0 + 100).then_some(())
+    });
+}
+
+#[test]
+fn a_killed_vsj_io_lets_the_firmware_watchdog_disable_the_motors() {
+    let mut stack = Stack::start("iokill", &config("launch.toml"));
+    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0), ("pid", 0)], Duration::from_secs(60));
+    let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
+    let truth = bus.subscriber::<SimTruth>().expect("truth");
+    let mut log: Vec<SimTruth> = Vec::new();
+    wait_for(Duration::from_secs(30), "motors enabled", || {
+        truth.drain(|t| log.push(t)).ok()?;
+        let _ = bus.sleep(Duration::from_millis(20));
+        log.last().filter(|t| t.motors_enabled == 3).map(|_| ())
+    });
+    truth.drain(|t| log.push(t)).expect("drain");
+    let io = pid_of(&s, "io");
+    send_signal(io, Signal::Kill).expect("kill -9 io");
+    let killed_after = log.last().map(|t| t.rig_time_us).expect("truth");
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(400) {
+        truth.drain(|t| log.push(t)).expect("drain");
+        let _ = bus.sleep(Duration::from_millis(10));
+    }
+    // The last cycle with the motors on after the kill, and the first with them off.
+    let off = log
+        .iter()
+        .find(|t| t.rig_time_us > killed_after && t.motors_enabled == 0)
+        .expect("motors switched off");
+    assert_ne!(
+        off.watchdog_tripped, 0,
+        "the watchdog, not a command, switched them off"
+    );
+    // The watchdog counts from the last command applied, which came at most one cycle
+    // after the last truth sample seen before the kill.
+    let off_after_ms = (off.rig_time_us - killed_after) as f64 * 1e-3;
+    assert!(
+        off_after_ms <= 50.0 + 2.0 + 1.0,
+        "motors off {off_after_ms:.1} ms after vsj-io's last cycle"
+    );
+    eprintln!("motors off {off_after_ms:.1} ms (rig time) after the last cycle seen before kill -9 of vsj-io");
+    // vsj-io is restarted and re-arms the rig with the handshake; the motors come back.
+    stack.wait_running(&[("io", 1)], Duration::from_secs(60));
+    wait_for(Duration::from_secs(30), "motors re-enabled after the handshake", || {
+        truth.drain(|t| log.push(t)).ok()?;
+        let _ = bus.sleep(Duration::from_millis(20));
+        log.last()
+            .filter(|t| t.motors_enabled == 3 && t.watchdog_tripped == 0)
+            .map(|_| ())
+    });
+}
