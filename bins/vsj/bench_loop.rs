@@ -1,7 +1,8 @@
 //! `vsj bench loop`: the real process set on the simulator, timed per cycle.
 //!
 //! Runs the launch file's processes in a fresh, isolated instance, with the simulator at
-//! `--rate` and vsj-io's command deadline at 60 % of the period, and records vsj-io's
+//! `--rate` and vsj-io's command deadline from the rig file (at most 60 % of the period),
+//! and records vsj-io's
 //! [`CycleTiming`] of every cycle: the time from a sensor frame arriving at vsj-io to its
 //! command frame leaving. Reports percentiles, missed deadlines, and each process's CPU
 //! share (from `/proc/<pid>/stat`) over the measured window.
@@ -109,7 +110,9 @@ pub fn bench_loop(rig: &Path, a: &BenchLoopArgs, out: Output) -> anyhow::Result<
     let launch_file = resolve_config(&a.launch);
     let mut config = LaunchConfig::load(&launch_file)?;
     let period_us = 1_000_000 / a.rate;
-    let deadline_us = (period_us * 6 / 10).max(50);
+    // The rig file's deadline, shortened to 60 % of the period at higher rates.
+    let configured = vsj_model::RigParams::load(rig)?.io.command_deadline_us;
+    let deadline_us = configured.min(period_us * 6 / 10).max(50);
     for p in &mut config.processes {
         match p.name.as_str() {
             "rig-sim" => p.args.extend(["--frame-rate".to_string(), a.rate.to_string()]),

@@ -219,7 +219,10 @@ fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
     // Sinusoidal motor reference at a few frequencies around the paper's cut-off: the
     // amplitude ratio stays above -3 dB up to 90 Hz with the default gains (1 kHz loop,
     // 300 us command latency).
-    let mut l = Loop::new(300);
+    // The worst case the stack allows: frame on the line (38 us at 12 Mbaud) + the
+    // command deadline (250 us) + the command on the line (28 us).
+    let latency = 38 + 250 + 28;
+    let mut l = Loop::new(latency);
     l.run_for(2.0);
     let gains = PidConfig::load(&cfg("pid.toml")).expect("pid").gains;
     for f in [10.0, 40.0, 90.0] {
@@ -250,7 +253,7 @@ fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
                 torque_b_raw: cal.torque_counts(tb),
                 enable: EnableFlags::BOTH,
             };
-            l.send(frame, l.t_us + 300);
+            l.send(frame, l.t_us + latency);
             if k >= 500 {
                 let y = s.theta_a - base_a;
                 let u = refa - base_a;
@@ -264,5 +267,31 @@ fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
         let db = 20.0 * gain.log10();
         println!("motor loop at {f} Hz: {db:.2} dB");
         assert!(db > -3.0, "motor loop at {f} Hz: {db:.2} dB");
+    }
+}
+
+#[test]
+fn the_loop_is_stable_at_the_worst_latency_the_deadline_allows() {
+    // Frame on the line + command deadline + command on the line (config/rig.toml):
+    // beyond about 0.37 ms the default gains oscillate; vsj-io's deadline keeps later
+    // commands out (it holds instead).
+    let rig = RigParams::load(&cfg("rig.toml")).expect("rig");
+    let tx = |bytes: u64| bytes * 10 * 1_000_000 / u64::from(rig.serial.baud);
+    let worst = tx(46) + u64::from(rig.io.command_deadline_us) + tx(34);
+    assert!(worst < 370, "the configured deadline allows {worst} us");
+    let mut l = Loop::new(worst);
+    l.run_for(2.0);
+    l.tracker.request(target(30.0, 10.0), l.t_us).expect("feasible");
+    l.run_for(2.0);
+    let log = l.run_for(3.0);
+    let torques: Vec<f64> = log.iter().map(|(_, _, t)| t.torque_a).collect();
+    let mean = torques.iter().sum::<f64>() / torques.len() as f64;
+    let spread = torques.iter().map(|t| (t - mean).abs()).fold(0.0, f64::max);
+    assert!(
+        spread < 0.05,
+        "torque varies by {spread} N m while holding: the loop oscillates"
+    );
+    for (s, _, _) in &log {
+        assert!((s.theta_j.to_degrees() - 30.0).abs() < 0.1);
     }
 }
