@@ -55,6 +55,18 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Send one joint setpoint; says whether the inverter accepted it, and why not.
     Setpoint(setpoint::SetpointArgs),
+    /// The terminal dashboard of a running stack (read-only unless --control).
+    Dash {
+        /// Let keys change the setpoint and start a controller swap.
+        #[arg(long)]
+        control: bool,
+        /// Plain ASCII only (default when TERM is dumb/linux or the locale is not UTF-8).
+        #[arg(long)]
+        ascii: bool,
+        /// Chart time window, s.
+        #[arg(long, default_value_t = 10.0)]
+        window: f64,
+    },
     /// Benchmarks of the running system.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -99,6 +111,15 @@ fn main() -> ExitCode {
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Dash { control, ascii, window } => instance(&cli.instance).and_then(|instance| {
+            let opts = vsj_dash::Options {
+                instance,
+                control,
+                ascii: ascii || vsj_dash::env_wants_ascii(),
+                window_s: window,
+            };
+            vsj_dash::run(&opts).map_err(anyhow::Error::from)
+        }),
         Command::Bench(BenchCommand::Loop(a)) => bench_loop::bench_loop(&rig, &a, out),
         Command::Bench(BenchCommand::Ipc(mut a)) => {
             a.instance = a.instance.or(cli.instance.clone());

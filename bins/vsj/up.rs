@@ -24,6 +24,9 @@ pub struct UpArgs {
     /// plain status line to stdout when a process changes state and every 10 s.
     #[arg(long)]
     headless: bool,
+    /// With the dashboard in the foreground: let keys change the setpoint and swap.
+    #[arg(long)]
+    control: bool,
 }
 
 /// How often the live status line is redrawn.
@@ -33,6 +36,9 @@ const PLAIN_PERIOD: Duration = Duration::from_secs(10);
 
 /// Set while a live status line is on the terminal: log lines clear it first.
 static LIVE_LINE: AtomicBool = AtomicBool::new(false);
+
+/// While the dashboard owns the terminal, `vsj up`'s own log goes to this file.
+static LOG_FILE: std::sync::OnceLock<std::sync::Mutex<std::fs::File>> = std::sync::OnceLock::new();
 
 /// The log writer of `vsj`: stderr, first clearing `vsj up`'s live status line (it is
 /// redrawn at the next refresh).
@@ -53,6 +59,12 @@ pub struct ClearingStderr {
 
 impl std::io::Write for ClearingStderr {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if let Some(file) = LOG_FILE.get() {
+            let mut f = file
+                .lock()
+                .map_err(|_| std::io::Error::other("log file lock poisoned"))?;
+            return f.write(buf);
+        }
         let mut err = std::io::stderr().lock();
         if !self.cleared && LIVE_LINE.load(Ordering::Relaxed) {
             self.cleared = true;
@@ -81,8 +93,11 @@ pub fn up(rig: &Path, instance: &Instance, args: &UpArgs, out: Output) -> anyhow
     let options = LaunchOptions::new(bin_dir, rig, launch_dir);
     let mut launcher = Launcher::new(&config, instance, options)?;
 
-    let live = !args.headless && !out.json && std::io::stdout().is_terminal();
-    let mut view = StatusView::new(&launcher, live, out.json)?;
+    let on_terminal = !args.headless && !out.json && std::io::stdout().is_terminal();
+    if on_terminal {
+        return up_with_dashboard(launcher, instance, args);
+    }
+    let mut view = StatusView::new(&launcher, false, out.json)?;
     let result = launcher.run(|l| {
         view.tick(l);
         ControlFlow::Continue(())
@@ -100,6 +115,59 @@ pub fn up(rig: &Path, instance: &Instance, args: &UpArgs, out: Output) -> anyhow
         }
     }
     result?;
+    Ok(())
+}
+
+/// `vsj up` on a terminal: the dashboard in the foreground while the launcher supervises
+/// the stack; quitting the dashboard (`q`, Ctrl-C) stops the stack in order. The
+/// launcher's log goes to `<runtime dir>/logs/vsj-up.log` meanwhile.
+fn up_with_dashboard(mut launcher: Launcher, instance: &Instance, args: &UpArgs) -> anyhow::Result<()> {
+    let log = instance.runtime_dir().join("logs").join("vsj-up.log");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log)
+        .with_context(|| format!("cannot open {}", log.display()))?;
+    println!(
+        "vsj up: instance {instance}; starting the stack (log {})",
+        log.display()
+    );
+    let _ = LOG_FILE.set(std::sync::Mutex::new(file));
+    let opts = vsj_dash::Options {
+        instance: instance.clone(),
+        control: args.control,
+        ascii: vsj_dash::env_wants_ascii(),
+        window_s: 10.0,
+    };
+    let mut dash: Option<std::thread::JoinHandle<Result<(), vsj_dash::DashError>>> = None;
+    let result = launcher.run(|l| {
+        match &dash {
+            None if l.phase() == vsj_launch::Phase::Running => {
+                let opts = opts.clone();
+                dash = Some(std::thread::spawn(move || vsj_dash::run(&opts)));
+            }
+            Some(h) if h.is_finished() => return ControlFlow::Break(()),
+            _ => {}
+        }
+        ControlFlow::Continue(())
+    });
+    // The stack stopped (or failed to start): make sure the dashboard leaves too.
+    vsj_bus::request_shutdown();
+    let dash_result = dash.map(|h| h.join());
+    if let Err(e) = &result
+        && let Some(log) = e.log_file()
+    {
+        for line in vsj_launch::log_tail(log, 12) {
+            eprintln!("  {line}");
+        }
+    }
+    result?;
+    match dash_result {
+        Some(Ok(Err(e))) => anyhow::bail!("dashboard: {e} (the stack was stopped; use --headless without a terminal)"),
+        Some(Err(_)) => anyhow::bail!("the dashboard panicked (the stack was stopped)"),
+        _ => {}
+    }
+    println!("vsj up: instance {instance} stopped");
     Ok(())
 }
 
