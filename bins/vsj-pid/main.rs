@@ -20,10 +20,10 @@ struct Args {
     #[arg(long, default_value = "config/pid.toml")]
     gains: PathBuf,
     /// Controller id (default: unique per start).
-    #[arg(long)]
+    #[arg(long, env = "VSJ_CONTROLLER_ID")]
     id: Option<u64>,
     /// Stay in standby: do not ask to become the active controller (`vsj swap` activates).
-    #[arg(long)]
+    #[arg(long, env = "VSJ_STANDBY", value_parser = clap::builder::BoolishValueParser::new(), action = clap::ArgAction::SetTrue)]
     standby: bool,
     /// Name in the process list.
     #[arg(long, default_value = "vsj-pid")]
@@ -48,7 +48,7 @@ fn run(a: Args) -> anyhow::Result<()> {
     let opts = ControllerOptions {
         instance,
         id,
-        activate: !a.standby,
+        standby: a.standby,
         name: a.name,
     };
     vsj_nodes::pid::run(opts, cfg.gains)?;

@@ -12,6 +12,7 @@ mod echo;
 mod model_cmd;
 mod setpoint;
 mod status;
+mod swap;
 mod up;
 
 /// Run, inspect and model a variable-stiffness joint driven by two twisted-string actuators.
@@ -55,6 +56,12 @@ enum Command {
     Echo(echo::EchoArgs),
     /// Send one joint setpoint; says whether the inverter accepted it, and why not.
     Setpoint(setpoint::SetpointArgs),
+    /// Replace a running controller make-before-break: the new one starts in standby,
+    /// vsj-io switches to it at a cycle boundary, then the old one is stopped.
+    ///
+    /// `vsj swap pid --gains my-gains.toml` restarts the stock PID with new gains;
+    /// `vsj swap pid -- ./my-controller --my-arg` swaps in your own controller.
+    Swap(swap::SwapArgs),
     /// The terminal dashboard of a running stack (read-only unless --control).
     Dash {
         /// Let keys change the setpoint and start a controller swap.
@@ -111,6 +118,7 @@ fn main() -> ExitCode {
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Swap(a) => instance(&cli.instance).and_then(|i| swap::swap(&i, &a, out)),
         Command::Dash { control, ascii, window } => instance(&cli.instance).and_then(|instance| {
             let opts = vsj_dash::Options {
                 instance,

@@ -81,11 +81,37 @@ pub struct Stack {
     pub children: Vec<u32>,
     pub log: PathBuf,
     pub work: PathBuf,
+    /// Leave the instance's files on drop (another stack takes the instance over).
+    pub keep_files: bool,
+    /// One stack at a time per test binary (see [`STACKS`]); `None` for a second stack
+    /// of the same test.
+    _turn: Option<std::sync::MutexGuard<'static, ()>>,
+}
+
+/// The tests of one binary run in parallel threads, but a 2-core machine cannot run
+/// several real-time stacks at once without them missing deadlines: each `Stack` holds
+/// this lock for its lifetime, so stacks of one test binary run one after the other.
+pub static STACKS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+thread_local! {
+    /// Whether this thread already holds [`STACKS`] (a test with two stacks).
+    static HOLDS_STACKS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 impl Stack {
     pub fn start(tag: &str, launch: &Path) -> Stack {
-        let instance = Instance::unique(tag);
+        Stack::start_instance(Instance::unique(tag), launch)
+    }
+
+    /// `vsj up` on a given instance.
+    pub fn start_instance(instance: Instance, launch: &Path) -> Stack {
+        let turn = if HOLDS_STACKS.with(std::cell::Cell::get) {
+            None
+        } else {
+            let guard = STACKS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            HOLDS_STACKS.with(|h| h.set(true));
+            Some(guard)
+        };
         let work = std::env::temp_dir().join(format!("vsj-test-{instance}"));
         std::fs::create_dir_all(&work).expect("work dir");
         let log = work.join("vsj-up.log");
@@ -114,6 +140,8 @@ impl Stack {
             children: Vec::new(),
             log,
             work,
+            keep_files: false,
+            _turn: turn,
         }
     }
 
@@ -168,6 +196,9 @@ impl Stack {
 
 impl Drop for Stack {
     fn drop(&mut self) {
+        if self._turn.is_some() {
+            HOLDS_STACKS.with(|h| h.set(false));
+        }
         // The launcher's whole group, by pgid; then its children (own groups) by pid.
         let _ = Command::new("kill")
             .args(["-KILL", "--", &format!("-{}", self.pgid)])
@@ -190,6 +221,10 @@ impl Drop for Stack {
                 let tail = vsj_launch::log_tail(&entry.path(), 30).join("\n");
                 eprintln!("---- {}:\n{tail}", entry.path().display());
             }
+        }
+        if self.keep_files {
+            let _ = std::fs::remove_dir_all(&self.work);
+            return;
         }
         let mut removed = vsj_bus::remove_instance_files(&self.instance);
         for _ in 0..20 {

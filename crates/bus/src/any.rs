@@ -7,7 +7,7 @@ use crate::error::{PortError, ReceiveError, WaitError};
 use crate::topic::Topic;
 use crate::types::{
     CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
-    SetpointStatus, SimTruth, StiffnessEstimate, TorqueCommand,
+    SetpointStatus, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
 };
 use crate::wait::Waiter;
 
@@ -112,4 +112,6 @@ any_topic! {
     ExternalTorque(ExternalTorque),
     Processes(ProcessTable),
     CycleTiming(CycleTiming),
+    SwapRequest(SwapRequest),
+    SwapStatus(SwapStatus),
 }

@@ -71,6 +71,7 @@
 mod admin;
 mod any;
 mod bus;
+pub mod controller;
 mod error;
 mod rpc;
 mod time;
@@ -93,7 +94,7 @@ pub use topic::{
 };
 pub use types::{
     ActivateRequest, ActivateResponse, CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MAX_PROCESSES,
-    MotorReference, PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SensorSample, SetpointStatus, SimTruth,
-    StiffnessEstimate, TorqueCommand,
+    MotorReference, PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SWAP_TEXT_LEN, SensorSample, SetpointStatus,
+    SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
 };
 pub use wait::{WaitOutcome, Waiter};

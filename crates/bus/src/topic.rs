@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::error::{InstanceError, ParseTopicError};
 use crate::types::{
     CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
-    SetpointStatus, SimTruth, StiffnessEstimate, TorqueCommand,
+    SetpointStatus, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
 };
 
 /// A publish-subscribe topic of the vsj process set. Each topic has exactly one
@@ -41,11 +41,15 @@ pub enum Topic {
     Processes,
     /// [`CycleTiming`], vsj-io -> `vsj bench loop`, dash; once per cycle.
     CycleTiming,
+    /// [`SwapRequest`], `vsj swap` / dash -> the launcher.
+    SwapRequest,
+    /// [`SwapStatus`], the launcher -> `vsj swap`, dash.
+    SwapStatus,
 }
 
 impl Topic {
     /// Every topic, in a stable order.
-    pub const ALL: [Topic; 12] = [
+    pub const ALL: [Topic; 14] = [
         Topic::Sensors,
         Topic::Torque,
         Topic::Reference,
@@ -58,6 +62,8 @@ impl Topic {
         Topic::ExternalTorque,
         Topic::Processes,
         Topic::CycleTiming,
+        Topic::SwapRequest,
+        Topic::SwapStatus,
     ];
 
     /// The short name used on the command line (`vsj echo sensors`) and in the
@@ -77,6 +83,8 @@ impl Topic {
             Topic::ExternalTorque => "external-torque",
             Topic::Processes => "processes",
             Topic::CycleTiming => "cycle-timing",
+            Topic::SwapRequest => "swap-request",
+            Topic::SwapStatus => "swap-status",
         }
     }
 
@@ -112,10 +120,18 @@ impl Topic {
             },
             // Processes: only the launcher publishes; a late `vsj status` gets the last
             // table (history 1).
-            Topic::SetpointStatus | Topic::IoStatus | Topic::ExternalTorque | Topic::Processes => Qos {
-                max_publishers: 4,
+            // A request acts once: no history, so a restarted launcher never replays one.
+            Topic::SwapRequest => Qos {
+                max_publishers: 8,
+                history_size: 0,
                 ..Qos::STATE
             },
+            Topic::SetpointStatus | Topic::IoStatus | Topic::ExternalTorque | Topic::Processes | Topic::SwapStatus => {
+                Qos {
+                    max_publishers: 4,
+                    ..Qos::STATE
+                }
+            }
             // Every process publishes its own health.
             Topic::Health => Qos {
                 max_publishers: MAX_NODES,
@@ -281,6 +297,8 @@ message! {
     ExternalTorque => ExternalTorque,
     ProcessTable => Processes,
     CycleTiming => CycleTiming,
+    SwapRequest => SwapRequest,
+    SwapStatus => SwapStatus,
 }
 
 /// Name of an isolated vsj instance: `[A-Za-z0-9-]{1,32}`.
@@ -457,6 +475,8 @@ mod tests {
             ExternalTorque::TOPIC,
             ProcessTable::TOPIC,
             CycleTiming::TOPIC,
+            SwapRequest::TOPIC,
+            SwapStatus::TOPIC,
         ];
         let mut sorted = topics.to_vec();
         sorted.sort();

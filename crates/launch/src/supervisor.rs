@@ -12,9 +12,10 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use tracing::{debug, error, info, warn};
+use vsj_bus::controller::{CONTROLLER_ID_ENV, STANDBY_ENV};
 use vsj_bus::{
-    Bus, Health, INSTANCE_ENV, Instance, NodeLiveness, ProcessEntry, ProcessTable, Publisher, Subscriber, WaitOutcome,
-    monotonic_ns,
+    ActivateClient, ActivateRequest, Bus, Health, INSTANCE_ENV, Instance, NodeLiveness, ProcessEntry, ProcessTable,
+    Publisher, Subscriber, SwapRequest, SwapStatus, WaitOutcome, monotonic_ns,
 };
 
 use crate::config::{LaunchConfig, ProcessSpec, Ready, expand};
@@ -306,6 +307,13 @@ pub struct Launcher {
     health_sub: Subscriber<Health>,
     health_pub: Publisher<Health>,
     table_pub: Publisher<ProcessTable>,
+    swap_sub: Subscriber<SwapRequest>,
+    swap_pub: Publisher<SwapStatus>,
+    activate: Option<ActivateClient>,
+    /// The swap in progress, if any (one at a time).
+    swap: Option<Swap>,
+    /// Replaced controllers being stopped.
+    retiring: Vec<Retiring>,
     // Dropped last: the bus node outlives its ports; the lock outlives the node.
     bus: Bus,
     _lock: File,
@@ -423,6 +431,12 @@ impl Launcher {
         let table_pub = bus
             .publisher::<ProcessTable>()
             .map_err(|e| LaunchError::bus(instance, "publish the process table", e))?;
+        let swap_sub = bus
+            .subscriber::<SwapRequest>()
+            .map_err(|e| LaunchError::bus(instance, "subscribe to swap requests", e))?;
+        let swap_pub = bus
+            .publisher::<SwapStatus>()
+            .map_err(|e| LaunchError::bus(instance, "publish swap status", e))?;
 
         Ok(Self {
             instance: instance.clone(),
@@ -436,6 +450,11 @@ impl Launcher {
             health_sub,
             health_pub,
             table_pub,
+            swap_sub,
+            swap_pub,
+            activate: None,
+            swap: None,
+            retiring: Vec::new(),
             bus,
             _lock: lock,
         })
@@ -539,6 +558,7 @@ impl Launcher {
         if self.phase == Phase::Starting {
             self.start_next(now)?;
         }
+        self.poll_swaps(now);
         self.publish_if_due(now);
         Ok(())
     }
@@ -553,6 +573,19 @@ impl Launcher {
         self.phase = Phase::Stopping;
         if running {
             info!("stopping instance {}", self.instance);
+        }
+        if let Some(mut sw) = self.swap.take() {
+            warn!(
+                "stopping: abandoning the swap of {} (new pid {})",
+                self.procs[sw.slot].spec.name,
+                sw.child.id()
+            );
+            let _ = send_signal(sw.child.id(), Signal::Kill);
+            let _ = sw.child.wait();
+        }
+        for mut r in std::mem::take(&mut self.retiring) {
+            let _ = send_signal(r.child.id(), Signal::Kill);
+            let _ = r.child.wait();
         }
         for i in (0..self.procs.len()).rev() {
             self.stop(i);
@@ -569,7 +602,13 @@ impl Launcher {
     fn read_health(&mut self) {
         let procs = &mut self.procs;
         let mut changed = false;
+        let swap = &mut self.swap;
         let result = self.health_sub.drain(|h| {
+            if let Some(sw) = swap.as_mut()
+                && sw.child.id() == h.pid
+            {
+                sw.health = Some(h.state);
+            }
             if let Some(p) = procs.iter_mut().find(|p| p.child.is_some() && p.pid() == h.pid)
                 && p.health != Some(h.state)
             {
@@ -758,51 +797,7 @@ impl Launcher {
     fn spawn(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
         let instance = self.instance.clone();
         let p = &mut self.procs[i];
-        let (name, program) = (p.spec.name.clone(), p.program.clone());
-        let spawn_error = |source| LaunchError::Spawn {
-            process: name.clone(),
-            program: program.clone(),
-            source,
-        };
-        let mut log = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&p.log)
-            .map_err(|source| LaunchError::Prepare {
-                path: p.log.clone(),
-                source,
-            })?;
-        let command_line = std::iter::once(p.program.display().to_string())
-            .chain(p.args.iter().cloned())
-            .collect::<Vec<_>>()
-            .join(" ");
-        // Best effort: a log header that cannot be written must not stop the process.
-        let _ = writeln!(
-            log,
-            "--- {} vsj up (instance {instance}): starting {}: {command_line}",
-            utc_timestamp(),
-            p.spec.name
-        );
-        let stdout = log.try_clone().map_err(spawn_error)?;
-        let mut command = Command::new(&p.program);
-        command
-            .args(&p.args)
-            .envs(p.env.iter().map(|(k, v)| (k, v)))
-            .env(INSTANCE_ENV, instance.as_str())
-            .stdin(Stdio::null())
-            .stdout(stdout)
-            .stderr(log)
-            // Its own process group: a Ctrl-C in the terminal reaches only the
-            // launcher, which then stops the stack in order.
-            .process_group(0);
-        prepare_child(&mut command, p.spec.nice);
-        let child = command.spawn().map_err(spawn_error)?;
-        info!(
-            "started {} (pid {}): {command_line}; log {}",
-            p.spec.name,
-            child.id(),
-            p.log.display()
-        );
+        let child = spawn_child(&instance, &p.spec, &p.program, &p.args, &p.env, &p.log)?;
         p.child = Some(child);
         p.state = ProcessEntry::STARTING;
         p.started = Some(now);
@@ -913,11 +908,386 @@ impl Launcher {
     }
 }
 
+/// A make-before-break controller swap in progress.
+#[derive(Debug)]
+struct Swap {
+    request_id: u64,
+    slot: usize,
+    child: Child,
+    /// What the slot runs from now on (restarts included).
+    program: PathBuf,
+    args: Vec<String>,
+    env: Vec<(String, String)>,
+    controller_id: u64,
+    old_pid: u32,
+    started: Instant,
+    health: Option<u8>,
+    /// Activation attempts so far.
+    attempts: u32,
+}
+
+/// A replaced controller: SIGTERM sent, SIGKILL after its stop timeout.
+#[derive(Debug)]
+struct Retiring {
+    name: String,
+    child: Child,
+    since: Instant,
+    timeout: Duration,
+    killed: bool,
+    status: SwapStatus,
+}
+
+/// How long a swapped-in controller may take to report standby and be activated.
+const SWAP_TIMEOUT: Duration = Duration::from_secs(10);
+
+impl Launcher {
+    fn swap_status(&self, request_id: u64, stage: u32, message: &str) -> SwapStatus {
+        let mut st = SwapStatus {
+            request_id,
+            stage,
+            stamp_ns: monotonic_ns(),
+            ..SwapStatus::default()
+        };
+        st.set_message(message);
+        st
+    }
+
+    fn publish_swap(&self, st: SwapStatus) {
+        match st.stage {
+            SwapStatus::FAILED => warn!("swap {}: failed: {}", st.request_id, st.message_str()),
+            _ => info!(
+                "swap {}: {}: {}",
+                st.request_id,
+                SwapStatus::stage_name(st.stage),
+                st.message_str()
+            ),
+        }
+        if let Err(e) = self.swap_pub.publish_and_notify(st) {
+            warn!("publishing swap status: {e}");
+        }
+    }
+
+    /// Take new swap requests, and move the one in progress along. Never blocks for
+    /// more than one short activation attempt.
+    fn poll_swaps(&mut self, now: Instant) {
+        let mut requests = Vec::new();
+        if let Err(e) = self.swap_sub.drain(|r| requests.push(r)) {
+            debug!("reading swap requests: {e}");
+        }
+        for r in requests {
+            if self.phase != Phase::Running {
+                self.publish_swap(self.swap_status(
+                    r.id,
+                    SwapStatus::FAILED,
+                    "the stack is not running (starting or stopping)",
+                ));
+            } else if self.swap.is_some() {
+                self.publish_swap(self.swap_status(r.id, SwapStatus::FAILED, "another swap is in progress"));
+            } else if let Err(why) = self.start_swap(&r, now) {
+                self.publish_swap(self.swap_status(r.id, SwapStatus::FAILED, &why));
+            }
+        }
+        self.advance_swap(now);
+        self.reap_retiring(now);
+    }
+
+    fn start_swap(&mut self, r: &SwapRequest, now: Instant) -> Result<(), String> {
+        let name = r.process_str().to_string();
+        let slot = self
+            .procs
+            .iter()
+            .position(|p| p.spec.name == name)
+            .ok_or_else(|| format!("no process named {name:?} in this stack"))?;
+        let p = &self.procs[slot];
+        if p.spec.role != crate::config::Role::Controller {
+            return Err(format!(
+                "{name} is not a controller (role {:?}); only controllers can be swapped",
+                p.spec.role
+            ));
+        }
+        if p.state != ProcessEntry::RUNNING || p.child.is_none() {
+            return Err(format!("{name} is not running ({})", ProcessEntry::state_name(p.state)));
+        }
+        let text = r.text_str().ok_or("the request's text is not UTF-8")?;
+        let (program, args) = match r.mode {
+            SwapRequest::SAME_PROGRAM => {
+                let mut args = p.args.clone();
+                if !text.is_empty() {
+                    let gains = std::path::absolute(text).map_err(|e| format!("gains file {text}: {e}"))?;
+                    if !gains.is_file() {
+                        return Err(format!("gains file {} does not exist", gains.display()));
+                    }
+                    match args.iter().position(|a| a == "--gains") {
+                        Some(k) if k + 1 < args.len() => args[k + 1] = gains.display().to_string(),
+                        _ => args.extend(["--gains".to_string(), gains.display().to_string()]),
+                    }
+                }
+                (p.program.clone(), args)
+            }
+            SwapRequest::COMMAND => {
+                let mut argv = text.split('\0').map(str::to_string);
+                let bin = argv.next().filter(|b| !b.is_empty()).ok_or("an empty command")?;
+                let program = std::path::absolute(&bin).map_err(|e| format!("{bin}: {e}"))?;
+                if !program.is_file() {
+                    return Err(format!("{} is not a program", program.display()));
+                }
+                (program, argv.collect())
+            }
+            m => return Err(format!("unknown swap mode {m}")),
+        };
+        let controller_id = vsj_bus::controller::fresh_controller_id();
+        let mut start_env = p.env.clone();
+        start_env.retain(|(k, _)| k != CONTROLLER_ID_ENV && k != STANDBY_ENV);
+        let env = start_env.clone();
+        start_env.push((CONTROLLER_ID_ENV.to_string(), controller_id.to_string()));
+        start_env.push((STANDBY_ENV.to_string(), "1".to_string()));
+        let old_pid = p.pid();
+        let child =
+            spawn_child(&self.instance, &p.spec, &program, &args, &start_env, &p.log).map_err(|e| e.to_string())?;
+        let mut st = self.swap_status(
+            r.id,
+            SwapStatus::STARTING,
+            &format!(
+                "{name}: started {} (pid {}) in standby as controller {controller_id}",
+                program.display(),
+                child.id()
+            ),
+        );
+        st.new_pid = child.id();
+        st.old_pid = old_pid;
+        st.new_controller_id = controller_id;
+        self.publish_swap(st);
+        self.swap = Some(Swap {
+            request_id: r.id,
+            slot,
+            child,
+            program,
+            args,
+            env,
+            controller_id,
+            old_pid,
+            started: now,
+            health: None,
+            attempts: 0,
+        });
+        Ok(())
+    }
+
+    fn fail_swap(&mut self, why: &str) {
+        if let Some(mut sw) = self.swap.take() {
+            let _ = send_signal(sw.child.id(), Signal::Kill);
+            let _ = sw.child.wait();
+            let mut st = self.swap_status(
+                sw.request_id,
+                SwapStatus::FAILED,
+                &format!("{why}; the old controller stays active"),
+            );
+            st.old_pid = sw.old_pid;
+            st.new_controller_id = sw.controller_id;
+            self.publish_swap(st);
+            let _ = self.bus.cleanup_dead_nodes();
+        }
+    }
+
+    fn advance_swap(&mut self, now: Instant) {
+        let Some(sw) = self.swap.as_mut() else { return };
+        match sw.child.try_wait() {
+            Ok(Some(status)) => {
+                let why = format!("the new controller exited while starting ({})", describe_exit(status));
+                return self.fail_swap(&why);
+            }
+            Ok(None) => {}
+            Err(e) => return self.fail_swap(&format!("cannot poll the new controller: {e}")),
+        }
+        if now.saturating_duration_since(sw.started) > SWAP_TIMEOUT {
+            let why = format!(
+                "the new controller was not ready within {} s (health {:?}; see {})",
+                SWAP_TIMEOUT.as_secs(),
+                sw.health.map(Health::state_name),
+                self.procs[sw.slot].log.display()
+            );
+            return self.fail_swap(&why);
+        }
+        if !matches!(sw.health, Some(Health::STANDBY | Health::ACTIVE)) {
+            return;
+        }
+        if self.activate.is_none() {
+            match self.bus.activate_client() {
+                Ok(c) => self.activate = Some(c),
+                Err(e) => return self.fail_swap(&format!("cannot reach vsj-io's activation service: {e}")),
+            }
+        }
+        let (Some(client), Some(sw)) = (self.activate.as_ref(), self.swap.as_mut()) else {
+            return;
+        };
+        sw.attempts += 1;
+        let req = ActivateRequest {
+            controller_id: sw.controller_id,
+            from_seq: 0,
+        };
+        let response = match client.activate(req, Duration::from_millis(20)) {
+            Ok(r) => r,
+            Err(e) => {
+                debug!("swap: activation attempt {}: {e}", sw.attempts);
+                return;
+            }
+        };
+        if !response.is_accepted() {
+            debug!(
+                "swap: activation attempt {}: not yet (reason {})",
+                sw.attempts, response.reason
+            );
+            return;
+        }
+        // vsj-io obeys the new controller from `switched_at_seq` on: retire the old one.
+        let Some(sw) = self.swap.take() else { return };
+        let p = &mut self.procs[sw.slot];
+        let name = p.spec.name.clone();
+        let old = p.child.replace(sw.child);
+        p.program = sw.program;
+        p.args = sw.args;
+        p.env = sw.env;
+        p.state = ProcessEntry::RUNNING;
+        p.health = sw.health;
+        p.started = Some(now);
+        p.started_ns = monotonic_ns();
+        let new_pid = p.pid();
+        let timeout = p.spec.stop_timeout();
+        self.changed = true;
+        let message = format!(
+            "{name}: controller {} (pid {new_pid}) active from cycle {}; stopping the old one (pid {})",
+            sw.controller_id, response.switched_at_seq, sw.old_pid
+        );
+        let mut st = self.swap_status(sw.request_id, SwapStatus::SWITCHED, &message);
+        st.new_pid = new_pid;
+        st.old_pid = sw.old_pid;
+        st.new_controller_id = sw.controller_id;
+        st.switched_at_seq = response.switched_at_seq;
+        self.publish_swap(st);
+        if let Some(child) = old {
+            if let Err(e) = send_signal(child.id(), Signal::Term) {
+                warn!(
+                    "{name}: cannot send SIGTERM to the old controller (pid {}): {e}",
+                    child.id()
+                );
+            }
+            let mut done = st;
+            done.stage = SwapStatus::DONE;
+            self.retiring.push(Retiring {
+                name,
+                child,
+                since: now,
+                timeout,
+                killed: false,
+                status: done,
+            });
+        }
+    }
+
+    fn reap_retiring(&mut self, now: Instant) {
+        let mut finished = Vec::new();
+        for (k, r) in self.retiring.iter_mut().enumerate() {
+            match r.child.try_wait() {
+                Ok(Some(status)) => {
+                    info!(
+                        "{}: old controller (pid {}) stopped: {}",
+                        r.name,
+                        r.child.id(),
+                        describe_exit(status)
+                    );
+                    finished.push(k);
+                }
+                Ok(None) if !r.killed && now.saturating_duration_since(r.since) > r.timeout => {
+                    warn!(
+                        "{}: old controller (pid {}) ignored SIGTERM: SIGKILL",
+                        r.name,
+                        r.child.id()
+                    );
+                    let _ = send_signal(r.child.id(), Signal::Kill);
+                    r.killed = true;
+                }
+                Ok(None) => {}
+                Err(_) => finished.push(k),
+            }
+        }
+        for k in finished.into_iter().rev() {
+            let r = self.retiring.remove(k);
+            let mut st = r.status;
+            st.stamp_ns = monotonic_ns();
+            let msg = format!(
+                "{} (old pid {} stopped)",
+                st.message_str().replace("; stopping the old one", ""),
+                st.old_pid
+            );
+            st.set_message(&msg);
+            self.publish_swap(st);
+            let _ = self.bus.cleanup_dead_nodes();
+        }
+    }
+}
+
 impl Drop for Launcher {
     fn drop(&mut self) {
         // Never leave children behind, even on a panic or an early return.
         self.shutdown();
     }
+}
+
+/// Starts one process of `spec` with its output appended to `log`, in its own process
+/// group, with `VSJ_INSTANCE` set.
+fn spawn_child(
+    instance: &Instance,
+    spec: &ProcessSpec,
+    program: &Path,
+    args: &[String],
+    env: &[(String, String)],
+    log_path: &Path,
+) -> Result<Child, LaunchError> {
+    let spawn_error = |source| LaunchError::Spawn {
+        process: spec.name.clone(),
+        program: program.to_path_buf(),
+        source,
+    };
+    let mut log = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_path)
+        .map_err(|source| LaunchError::Prepare {
+            path: log_path.to_path_buf(),
+            source,
+        })?;
+    let command_line = std::iter::once(program.display().to_string())
+        .chain(args.iter().cloned())
+        .collect::<Vec<_>>()
+        .join(" ");
+    // Best effort: a log header that cannot be written must not stop the process.
+    let _ = writeln!(
+        log,
+        "--- {} vsj up (instance {instance}): starting {}: {command_line}",
+        utc_timestamp(),
+        spec.name
+    );
+    let stdout = log.try_clone().map_err(spawn_error)?;
+    let mut command = Command::new(program);
+    command
+        .args(args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
+        .env(INSTANCE_ENV, instance.as_str())
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(log)
+        // Its own process group: a Ctrl-C in the terminal reaches only the
+        // launcher, which then stops the stack in order.
+        .process_group(0);
+    prepare_child(&mut command, spec.nice);
+    let child = command.spawn().map_err(spawn_error)?;
+    info!(
+        "started {} (pid {}): {command_line}; log {}",
+        spec.name,
+        child.id(),
+        log_path.display()
+    );
+    Ok(child)
 }
 
 /// Opens and locks `<runtime dir>/up.lock`; the lock is held as long as the file is

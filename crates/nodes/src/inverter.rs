@@ -196,6 +196,45 @@ impl SetpointTracker {
         self.transition = None;
     }
 
+    /// Whether a reference has been handed out yet.
+    pub fn started(&self) -> bool {
+        self.current.is_some()
+    }
+
+    /// Whether measured motor angles are more than 2 rad from the current reference.
+    pub fn is_far(&self, measured: MotorAngles) -> bool {
+        self.current.is_some_and(|(r, _)| {
+            (measured.theta_a - r.theta_a).abs() > 2.0 || (measured.theta_b - r.theta_b).abs() > 2.0
+        })
+    }
+
+    /// Re-plan from where the motors are when they are far from the reference while no
+    /// transition runs (the rig's watchdog switched the motors off and the strings
+    /// unwound, or a motor was moved by hand): a smooth way back instead of a saturated
+    /// step. Returns whether it re-planned.
+    pub fn replan_if_far(&mut self, now_us: u64, measured: MotorAngles) -> bool {
+        const FAR_RAD: f64 = 2.0;
+        let Some((reference, _)) = self.current else {
+            return false;
+        };
+        if self.transition.is_some() {
+            return false;
+        }
+        let far = (measured.theta_a - reference.theta_a).abs() > FAR_RAD
+            || (measured.theta_b - reference.theta_b).abs() > FAR_RAD;
+        if !far {
+            return false;
+        }
+        let target = self.accepted;
+        if let Ok(angles) = self.angles_for(&target) {
+            self.transition = Some(Transition::plan(measured, None, target, angles, &self.limits));
+            self.started_us = now_us;
+            self.current = Some((measured, None));
+            return true;
+        }
+        false
+    }
+
     /// The reference at rig time `now_us`, starting (the first time) from the measured
     /// motor angles. Returns `(angles, omega_a, omega_b)`.
     pub fn reference(&mut self, now_us: u64, measured: MotorAngles) -> (MotorAngles, f64, f64) {
@@ -280,6 +319,7 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
     let mut now_us = 0u64;
     let mut last_setpoint_id = None;
     let mut started = false;
+    let mut far_cycles = 0u32;
     let mut last_status = SetpointStatus::default();
     let mut last_offer = std::time::Instant::now();
     let _ = sensors.drain(|_| {});
@@ -368,6 +408,19 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
             } else {
                 tracing::info!(
                     "starting from the measured motor angles ({:.1}, {:.1}) rad",
+                    s.theta_a,
+                    s.theta_b
+                );
+            }
+        }
+        // Far from the reference for 20 cycles in a row (and the motors enabled): re-plan.
+        if tracker.started() && s.has_io_flag(SensorSample::MOTORS_ENABLED) && !s.has_io_flag(SensorSample::HOLD_ACTIVE)
+        {
+            far_cycles = if tracker.is_far(measured) { far_cycles + 1 } else { 0 };
+            if far_cycles >= 20 && tracker.replan_if_far(now_us, measured) {
+                far_cycles = 0;
+                tracing::warn!(
+                    "motors far from their reference ({:.1}, {:.1}) rad: moving back smoothly",
                     s.theta_a,
                     s.theta_b
                 );

@@ -91,6 +91,10 @@ fn port_path(instance: &Instance, port: &str) -> PathBuf {
     }
 }
 
+/// How long vsj-io's own bus operations of one cycle normally take; beyond this they
+/// are connection set-ups (new subscribers or publishers), which extend the deadline.
+const HOUSEKEEPING_ALLOWANCE: Duration = Duration::from_micros(20);
+
 /// Reconnect delays: 50 ms doubling to 1 s.
 #[derive(Debug, Clone, Copy)]
 struct Backoff {
@@ -410,8 +414,9 @@ impl Bridge {
     }
 
     /// Wait until the deadline for the active controller's command answering `seq`.
-    fn await_command(&mut self, seq: u64, deadline: Instant) -> Option<TorqueCommand> {
+    fn await_command(&mut self, seq: u64, mut deadline: Instant) -> Option<TorqueCommand> {
         loop {
+            let t_drain = Instant::now();
             let mut got = None;
             let active = self.arbiter.active;
             let mut standby = [(0u64, 0u64); 8];
@@ -432,6 +437,8 @@ impl Bridge {
             for &(id, s) in &standby[..n_standby] {
                 self.arbiter.note_standby(id, s);
             }
+            // As for the publish: connecting a new controller's publisher is our work.
+            deadline += t_drain.elapsed().saturating_sub(HOUSEKEEPING_ALLOWANCE);
             if got.is_some() {
                 return got;
             }
@@ -495,16 +502,21 @@ impl Bridge {
     /// Handle one sensor frame; returns the command frame bytes to send.
     fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64, rx: Instant) -> usize {
         let sample = self.make_sample(header, body, host_rx_ns);
+        let t_publish = Instant::now();
         if let Err(e) = self.sensors.publish_and_notify(sample) {
             tracing::warn!("sensor publish failed: {e}");
         }
+        // The deadline bounds the controller's lateness, not vsj-io's own bus work: when
+        // iceoryx2 connected a new subscriber inside this publish (a tool or a controller
+        // that just started), the time it took is added to the deadline.
+        let own_work = t_publish.elapsed().saturating_sub(HOUSEKEEPING_ALLOWANCE);
         self.summary.frames += 1;
         self.cycles += 1;
         let disarmed = body.status.contains(StatusFlags::DISARMED);
         let cmd = if self.stopping.is_some() || disarmed {
             None
         } else {
-            self.await_command(sample.seq, rx + self.deadline)
+            self.await_command(sample.seq, rx + self.deadline + own_work)
         };
         self.cycle = CycleTiming {
             seq: sample.seq,
@@ -570,8 +582,21 @@ impl Bridge {
         if let Some(left) = self.stopping.as_mut() {
             *left = left.saturating_sub(1);
         }
-        self.serve_activations(sample.seq);
         n
+    }
+
+    /// Work that must not delay a command frame, done after it is written: serve
+    /// controller activations (the switch takes effect from the next cycle), and let
+    /// iceoryx2 connect new subscribers and publishers now rather than inside the next
+    /// cycle's critical path (a process that just started, e.g. a swapped-in controller).
+    fn after_cycle(&mut self) {
+        self.serve_activations(self.cycle.seq);
+        if let Err(e) = self.sensors.update_connections() {
+            tracing::debug!("sensor connections: {e}");
+        }
+        if let Err(e) = self.torque.has_samples() {
+            tracing::debug!("torque connections: {e}");
+        }
     }
 
     fn reset_link_state(&mut self) {
@@ -719,6 +744,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     if let Err(e) = b.timing.publish(b.cycle) {
                         tracing::debug!("cycle timing publish failed: {e}");
                     }
+                    b.after_cycle();
                     b.health.cycle();
                 }
             }

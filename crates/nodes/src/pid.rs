@@ -10,13 +10,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use vsj_bus::{
-    ActivateRequest, Bus, Health, Instance, MotorReference, SensorSample, TorqueCommand, WaitOutcome, monotonic_ns,
-};
+use vsj_bus::controller::ControllerNode;
+use vsj_bus::{Instance, MotorReference, SensorSample};
 use vsj_control::{Pid, PidGains};
 use vsj_model::config::{Checker, ConfigError, load_toml};
-
-use crate::health::HealthReporter;
 
 /// `config/pid.toml`: the gains of both motor loops.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -46,19 +43,14 @@ pub struct ControllerOptions {
     pub instance: Instance,
     /// This controller's id (non-zero, unique per process start).
     pub id: u64,
-    /// Ask vsj-io to make this controller active once it is ready (`false`: stay in
-    /// standby until someone else, e.g. `vsj swap`, activates it).
-    pub activate: bool,
+    /// Stay in standby until vsj-io is asked (by `vsj swap`) to make this controller
+    /// active; otherwise ask to be made active once ready.
+    pub standby: bool,
     /// Process name for Health.
     pub name: String,
 }
 
-/// A default controller id: unique per process start (pid in the high bits, start time
-/// in the low bits), never zero.
-pub fn fresh_controller_id() -> u64 {
-    let pid = u64::from(std::process::id());
-    ((pid << 32) | (monotonic_ns() & 0xFFFF_FFFF)).max(1)
-}
+pub use vsj_bus::controller::fresh_controller_id;
 
 /// The two loops and their bookkeeping, stepped once per sensor sample. Pure: no bus.
 #[derive(Debug, Clone)]
@@ -109,77 +101,12 @@ impl MotorLoops {
 }
 
 /// Run a PID controller until SIGINT/SIGTERM.
-pub fn run(opts: ControllerOptions, gains: PidGains) -> Result<(), crate::NodeError> {
-    let bus = Bus::open(&opts.instance, &opts.name)?;
-    let sensors = bus.subscriber::<SensorSample>()?;
-    let references = bus.subscriber::<MotorReference>()?;
-    let torque = bus.publisher::<TorqueCommand>()?;
-    let waiter = sensors.waiter()?;
-    let client = bus.activate_client()?;
-    let mut health = HealthReporter::new(&bus, &opts.name, Health::STANDBY)?;
-    health.set_controller_id(opts.id);
+pub fn run(opts: ControllerOptions, gains: PidGains) -> Result<(), vsj_bus::controller::ControllerError> {
+    let mut node = ControllerNode::open(&opts.instance, &opts.name, opts.id, opts.standby)?;
     let mut loops = MotorLoops::new(gains);
-    let mut reference: Option<MotorReference> = None;
-    let mut answered = 0u64;
-    let mut requested = !opts.activate;
-    tracing::info!(
-        "{}: controller id {} ({})",
-        opts.name,
-        opts.id,
-        if opts.activate { "will activate" } else { "standby" }
-    );
-    // Samples queued before the first wait would not wake us: drain once.
-    let _ = sensors.drain(|_| {});
-    loop {
-        match waiter.wait(Duration::from_millis(200))? {
-            WaitOutcome::Interrupted => break,
-            WaitOutcome::Timeout => {
-                health.tick();
-                continue;
-            }
-            WaitOutcome::Notified => {}
-        }
-        if let Ok(Some(r)) = references.latest() {
-            reference = Some(r);
-        }
-        // Answer only the newest sample: an older one's deadline has passed.
-        let Ok(Some(s)) = sensors.latest() else { continue };
-        let active = s.controller_id == opts.id;
-        let (ta, tb) = loops.step(&s, reference.as_ref(), active);
-        let cmd = TorqueCommand {
-            seq: s.seq,
-            controller_id: opts.id,
-            torque_a: ta,
-            torque_b: tb,
-            sent_ns: monotonic_ns(),
-        };
-        if let Err(e) = torque.publish_and_notify(cmd) {
-            tracing::warn!("torque publish failed: {e}");
-        }
-        answered += 1;
-        health.set_state(if active { Health::ACTIVE } else { Health::STANDBY });
-        health.cycle();
-        if !requested && answered >= 3 {
-            requested = true;
-            let req = ActivateRequest {
-                controller_id: opts.id,
-                from_seq: s.seq + 1,
-            };
-            match client.activate(req, Duration::from_millis(500)) {
-                Ok(r) if r.is_accepted() => tracing::info!("{}: active from cycle {}", opts.name, r.switched_at_seq),
-                Ok(r) => {
-                    tracing::warn!("{}: activation refused (reason {}); retrying", opts.name, r.reason);
-                    requested = false;
-                    answered = 0;
-                }
-                Err(e) => {
-                    tracing::warn!("{}: activation failed: {e}; retrying", opts.name);
-                    requested = false;
-                    answered = 0;
-                }
-            }
-        }
+    while let Some(c) = node.next(Duration::from_millis(200))? {
+        let (ta, tb) = loops.step(&c.sample, c.reference.as_ref(), c.active);
+        node.send(&c, ta, tb)?;
     }
-    health.set_state(Health::STOPPING);
     Ok(())
 }

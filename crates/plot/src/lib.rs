@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::prelude::DrawingAreaErrorKind;
-use plotters::style::{FontStyle, register_font};
+use plotters::style::FontStyle;
 use vsj_control::FitError;
 use vsj_model::RigParams;
 
@@ -136,11 +136,17 @@ static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 /// Register the embedded font once; the `ab_glyph` text backend has no other fonts.
 fn ensure_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    if *REGISTERED.get_or_init(|| register_font("sans-serif", FontStyle::Normal, FONT_BYTES).is_ok()) {
+    if *REGISTERED.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, FONT_BYTES).is_ok()) {
         Ok(())
     } else {
         Err(PlotError::Font)
     }
+}
+
+/// Register the embedded DejaVu Sans with plotters as `"sans-serif"` (idempotent), for
+/// other crates that draw with plotters' `ab_glyph` text backend.
+pub fn register_font() -> Result<(), PlotError> {
+    ensure_font()
 }
 
 /// Render the paper's figures for `rig` into `out_dir` (created if missing) and return the

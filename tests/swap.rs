@@ -1,0 +1,348 @@
+//! End to end, issue 5: swapping a controller without restarting I/O, and surviving the
+//! death of any process, under `vsj up` with real processes on the simulator. The joint
+//! is watched through the simulator's ground truth at every cycle and vsj-io's cycle
+//! timing.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use vsj_bus::{Bus, CycleTiming, NodeLiveness, SimTruth};
+use vsj_launch::{Signal, send_signal};
+
+mod common;
+use common::*;
+
+/// The bus streams a test needs, recorded as they come.
+struct Recorder {
+    bus: Bus,
+    truth: vsj_bus::Subscriber<SimTruth>,
+    timing: vsj_bus::Subscriber<CycleTiming>,
+    truths: Vec<SimTruth>,
+    timings: Vec<CycleTiming>,
+}
+
+impl Recorder {
+    fn new(stack: &Stack) -> Recorder {
+        let bus = Bus::open(&stack.instance, "test-recorder").expect("bus");
+        let truth = bus.subscriber::<SimTruth>().expect("truth");
+        let timing = bus.subscriber::<CycleTiming>().expect("timing");
+        Recorder {
+            bus,
+            truth,
+            timing,
+            truths: Vec::new(),
+            timings: Vec::new(),
+        }
+    }
+
+    fn pump(&mut self) {
+        self.truth.drain(|t| self.truths.push(t)).expect("truth");
+        self.timing.drain(|t| self.timings.push(t)).expect("timing");
+    }
+
+    fn pump_for(&mut self, d: Duration) {
+        let t0 = Instant::now();
+        while t0.elapsed() < d {
+            self.pump();
+            let _ = self.bus.sleep(Duration::from_millis(10));
+        }
+        self.pump();
+    }
+
+    fn clear(&mut self) {
+        self.pump();
+        self.truths.clear();
+        self.timings.clear();
+    }
+}
+
+fn setpoint(stack: &Stack, deg: f64, k: f64) {
+    let out = vsj(
+        &[
+            "setpoint",
+            "--theta-j",
+            &format!("{deg}deg"),
+            "--stiffness",
+            &k.to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        Duration::from_secs(20),
+    );
+    assert!(
+        out.status.success(),
+        "setpoint: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn swap(stack: &Stack, extra: &[&str]) -> Value {
+    let mut args = vec!["swap", "pid", "--json", "--instance", stack.instance.as_str()];
+    args.extend_from_slice(extra);
+    let out = vsj(&args, Duration::from_secs(60));
+    assert!(
+        out.status.success(),
+        "vsj swap {extra:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("swap json")
+}
+
+fn pid_of(status: &Value, name: &str) -> u32 {
+    Stack::process(status, name)
+        .and_then(|p| p["pid"].as_u64())
+        .and_then(|p| u32::try_from(p).ok())
+        .unwrap_or_else(|| panic!("no pid for {name}"))
+}
+
+/// A held joint: the stack up, at `deg` and `k`, settled.
+fn held_stack(tag: &str, deg: f64, k: f64) -> (Stack, Recorder) {
+    let mut stack = Stack::start(tag, &config("launch.toml"));
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        Duration::from_secs(60),
+    );
+    let mut rec = Recorder::new(&stack);
+    wait_for(Duration::from_secs(30), "motors enabled", || {
+        rec.pump_for(Duration::from_millis(100));
+        rec.truths.last().filter(|t| t.motors_enabled == 3).map(|_| ())
+    });
+    setpoint(&stack, deg, k);
+    rec.pump_for(Duration::from_secs(3));
+    let t = rec.truths.last().copied().expect("truth");
+    assert!(
+        (t.theta_j.to_degrees() - deg).abs() < 0.5,
+        "settled at {:.2} deg",
+        t.theta_j.to_degrees()
+    );
+    (stack, rec)
+}
+
+/// Largest change of an applied motor torque from one cycle to the next, N m.
+fn max_torque_step(truths: &[SimTruth]) -> f64 {
+    truths
+        .windows(2)
+        .filter(|w| w[1].seq == w[0].seq + 1)
+        .map(|w| {
+            (w[1].torque_a - w[0].torque_a)
+                .abs()
+                .max((w[1].torque_b - w[0].torque_b).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
+    let (mut stack, mut rec) = held_stack("swap20", 20.0, 9.0);
+    rec.clear();
+    rec.pump_for(Duration::from_millis(500));
+    let base = rec.truths.iter().map(|t| t.theta_j).sum::<f64>() / rec.truths.len() as f64;
+    let quiet_step = max_torque_step(&rec.truths);
+    rec.clear();
+    let mut ids = Vec::new();
+    for k in 0..20 {
+        let v = swap(&stack, &[]);
+        ids.push(v["new_controller_id"].as_u64().expect("id"));
+        assert!(v["switched_at_seq"].as_u64().expect("seq") > 0, "swap {k}: {v}");
+        rec.pump();
+    }
+    rec.pump_for(Duration::from_millis(300));
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), 20, "every swap brought a new controller");
+    let misses: Vec<u64> = rec
+        .timings
+        .iter()
+        .filter(|c| c.missed != 0 || c.hold != 0)
+        .map(|c| c.seq)
+        .collect();
+    let worst = rec
+        .truths
+        .iter()
+        .map(|t| (t.theta_j - base).abs())
+        .fold(0.0, f64::max)
+        .to_degrees();
+    let step = max_torque_step(&rec.truths);
+    let gaps = rec.truths.windows(2).filter(|w| w[1].seq != w[0].seq + 1).count();
+    eprintln!(
+        "20 swaps over {} cycles: {} missed/held cycles, worst joint deviation {worst:.4} deg, largest torque step {step:.4} N m (quiet: {quiet_step:.4}), {gaps} gaps in the record",
+        rec.timings.len(),
+        misses.len()
+    );
+    assert!(misses.is_empty(), "missed cycles during the swaps: {misses:?}");
+    assert!(worst < 0.1, "the joint moved {worst} deg during the swaps");
+    assert!(step < 0.05, "torque step {step} N m (limit: 5 % of 1 N m)");
+    let status = stack.status().expect("status");
+    let p = Stack::process(&status, "pid").expect("pid");
+    assert_eq!(p["state"], "running");
+    assert_eq!(p["health"], "active");
+    assert_eq!(p["restarts"], 0, "swaps are not restarts");
+}
+
+#[test]
+fn a_users_controller_swaps_in_and_out() {
+    let example = PathBuf::from(VSJ)
+        .parent()
+        .expect("bin dir")
+        .join("examples")
+        .join("my-controller");
+    assert!(
+        example.is_file(),
+        "the example is built with the tests: {}",
+        example.display()
+    );
+    let (mut stack, mut rec) = held_stack("swapuser", -20.0, 8.0);
+    rec.clear();
+    let v = swap(&stack, &["--", example.to_str().expect("utf8")]);
+    let pid = u32::try_from(v["new_pid"].as_u64().expect("pid")).expect("pid");
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).expect("cmdline");
+    assert!(
+        String::from_utf8_lossy(&cmdline).contains("my-controller"),
+        "process runs the example"
+    );
+    rec.pump_for(Duration::from_secs(2));
+    let status = stack.status().expect("status");
+    assert_eq!(pid_of(&status, "pid"), pid);
+    assert_eq!(Stack::process(&status, "pid").expect("pid")["health"], "active");
+    let t = rec.truths.last().copied().expect("truth");
+    assert!(
+        (t.theta_j.to_degrees() + 20.0).abs() < 0.5,
+        "the example holds the joint: {:.2} deg",
+        t.theta_j.to_degrees()
+    );
+    assert!(max_torque_step(&rec.truths) < 0.05);
+    assert!(
+        rec.timings.iter().all(|c| c.missed == 0),
+        "no missed cycle with the example"
+    );
+    // And back to the stock PID with its gains file.
+    swap(&stack, &["--gains", config("pid.toml").to_str().expect("utf8")]);
+    let status = stack.status().expect("status");
+    assert_ne!(pid_of(&status, "pid"), pid);
+    assert!(
+        !vsj_launch::is_alive(pid)
+            || std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| s.contains(") Z"))
+    );
+}
+
+#[test]
+fn a_bad_swap_leaves_the_old_controller_active() {
+    let mut stack = Stack::start("swapbad", &config("launch.toml"));
+    let s = stack.wait_running(&[("pid", 0)], Duration::from_secs(60));
+    let before = pid_of(&s, "pid");
+    let out = vsj(
+        &["swap", "pid", "--instance", stack.instance.as_str(), "--", "/bin/false"],
+        Duration::from_secs(60),
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("old controller stays active"));
+    let out = vsj(
+        &["swap", "io", "--instance", stack.instance.as_str()],
+        Duration::from_secs(60),
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a controller"));
+    let s = stack.status().expect("status");
+    assert_eq!(pid_of(&s, "pid"), before);
+    assert_eq!(Stack::process(&s, "pid").expect("pid")["health"], "active");
+}
+
+#[test]
+fn a_killed_controller_is_held_within_two_cycles_and_comes_back() {
+    let (mut stack, mut rec) = held_stack("swapkill", 30.0, 10.0);
+    let s = stack.status().expect("status");
+    rec.clear();
+    rec.pump_for(Duration::from_millis(300));
+    send_signal(pid_of(&s, "pid"), Signal::Kill).expect("kill -9 pid");
+    let t_kill = rec.truths.last().map(|t| t.seq).unwrap_or(0);
+    stack.wait_running(&[("pid", 1)], Duration::from_secs(30));
+    rec.pump_for(Duration::from_secs(2));
+    // The first held cycle, counted from the last cycle the controller answered.
+    let first_hold = rec.timings.iter().find(|c| c.hold != 0).expect("the hold engaged").seq;
+    let last_answered = rec
+        .timings
+        .iter()
+        .filter(|c| c.hold == 0 && c.seq < first_hold)
+        .map(|c| c.seq)
+        .max()
+        .unwrap_or(t_kill);
+    let engage = first_hold - last_answered;
+    let worst = rec
+        .truths
+        .iter()
+        .map(|t| (t.theta_j.to_degrees() - 30.0).abs())
+        .fold(0.0, f64::max);
+    let held = rec.timings.iter().filter(|c| c.hold != 0).count();
+    eprintln!(
+        "kill -9 vsj-pid: hold engaged {engage} cycle(s) after its last command, {held} held cycles, worst joint deviation {worst:.3} deg"
+    );
+    assert!(engage <= 2, "hold engaged {engage} cycles late");
+    assert!(worst < 1.0, "the joint moved {worst} deg");
+    // Back to normal: the restarted controller is active and no cycle is held any more.
+    let tail: Vec<&CycleTiming> = rec.timings.iter().rev().take(500).collect();
+    assert!(tail.iter().all(|c| c.hold == 0), "the loop returned to normal");
+    let s = stack.status().expect("status");
+    assert_eq!(Stack::process(&s, "pid").expect("pid")["health"], "active");
+}
+
+#[test]
+fn killed_inverter_and_estimator_are_restarted_while_the_loop_runs_on() {
+    let (mut stack, mut rec) = held_stack("swapaux", -30.0, 9.0);
+    for (name, restarts) in [("inverter", 1), ("estimator", 1)] {
+        let s = stack.status().expect("status");
+        rec.clear();
+        send_signal(pid_of(&s, name), Signal::Kill).expect("kill -9");
+        stack.wait_running(&[(name, restarts)], Duration::from_secs(30));
+        rec.pump_for(Duration::from_secs(1));
+        assert!(rec.timings.len() > 500, "the loop kept running");
+        let held = rec.timings.iter().filter(|c| c.hold != 0 || c.missed != 0).count();
+        let worst = rec
+            .truths
+            .iter()
+            .map(|t| (t.theta_j.to_degrees() + 30.0).abs())
+            .fold(0.0, f64::max);
+        eprintln!("kill -9 {name}: {held} held cycles, worst joint deviation {worst:.3} deg");
+        assert_eq!(held, 0, "{name} down: the controller kept answering");
+        assert!(worst < 0.2, "{name} down: the joint moved {worst} deg");
+    }
+    // The restarted inverter resumed the held setpoint; a new one works.
+    setpoint(&stack, 0.0, 7.0);
+    rec.pump_for(Duration::from_secs(3));
+    let t = rec.truths.last().copied().expect("truth");
+    assert!(t.theta_j.to_degrees().abs() < 0.5);
+}
+
+#[test]
+fn after_a_kill_9_of_the_whole_stack_vsj_up_just_works() {
+    let mut stack = Stack::start("swapcrash", &config("launch.toml"));
+    let s = stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        Duration::from_secs(60),
+    );
+    let instance = stack.instance.clone();
+    // kill -9 everything: the launcher first (its children get no order), then each child.
+    let _ = send_signal(stack.up.id(), Signal::Kill);
+    for p in s["processes"].as_array().expect("processes") {
+        if let Some(pid) = p["pid"].as_u64().and_then(|p| u32::try_from(p).ok()) {
+            let _ = send_signal(pid, Signal::Kill);
+        }
+    }
+    let _ = stack.up.wait();
+    std::thread::sleep(Duration::from_millis(500));
+    // A fresh `vsj up` on the same instance cleans what the killed one left.
+    let mut again = Stack::start_instance(instance.clone(), &config("launch.toml"));
+    again.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        Duration::from_secs(60),
+    );
+    let nodes = vsj_bus::list_nodes(&instance).expect("list nodes");
+    let dead: Vec<_> = nodes.iter().filter(|n| n.state != NodeLiveness::Alive).collect();
+    assert!(dead.is_empty(), "dead nodes after restart: {dead:?}");
+    let s = again.status().expect("status");
+    assert_eq!(s["io"]["port"], "connected");
+    // The killed stack's pids are gone (and may be reused by the new one): forget them.
+    stack.children.clear();
+    stack.keep_files = true;
+    drop(stack);
+}
