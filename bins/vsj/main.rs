@@ -9,6 +9,7 @@ mod args;
 mod bench_ipc;
 mod bench_loop;
 mod echo;
+mod identify;
 mod model_cmd;
 mod setpoint;
 mod status;
@@ -77,6 +78,9 @@ enum Command {
     /// Benchmarks of the running system.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Identification experiments (paper sec. V): release tests, Table I, sweeps.
+    #[command(subcommand)]
+    Identify(identify::IdentifyCommand),
 }
 
 #[derive(Debug, Subcommand)]
@@ -135,6 +139,7 @@ fn main() -> ExitCode {
         }
         Command::Bench(BenchCommand::IpcPeer(a)) => bench_ipc::peer(&a),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
+        Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

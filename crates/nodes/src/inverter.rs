@@ -303,6 +303,61 @@ pub fn status_for(
     st
 }
 
+/// `setpoint_id` of the motor references an identification experiment publishes itself
+/// (`vsj identify sweep`): while such references arrive, the inverter publishes none.
+pub const EXPERIMENT_SETPOINT_ID: u64 = u64::MAX;
+
+/// The inverter takes over again this many sensor cycles after the last experiment
+/// reference.
+pub const EXPERIMENT_HANDBACK_CYCLES: u64 = 20;
+
+/// What the experiment references seen on the bus mean at a sensor cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Experiment {
+    /// No experiment: the inverter publishes the references.
+    Idle,
+    /// An experiment publishes the references: the inverter stands aside.
+    Running,
+    /// The experiment just stopped; continue from its last reference.
+    Ended(MotorAngles),
+}
+
+/// Tracks experiment references ([`EXPERIMENT_SETPOINT_ID`]) on the reference topic.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ExperimentGate {
+    last: Option<MotorReference>,
+}
+
+impl ExperimentGate {
+    /// Note a reference read from the bus (any publisher, the inverter's own included).
+    pub fn observe(&mut self, r: &MotorReference) {
+        if r.setpoint_id == EXPERIMENT_SETPOINT_ID {
+            self.last = Some(*r);
+        }
+    }
+
+    /// Whether an experiment still drives the references at sensor cycle `seq`.
+    pub fn running(&self, seq: u64) -> bool {
+        self.last
+            .is_some_and(|r| seq <= r.seq.saturating_add(EXPERIMENT_HANDBACK_CYCLES))
+    }
+
+    /// The state at sensor cycle `seq`; [`Experiment::Ended`] is reported once.
+    pub fn poll(&mut self, seq: u64) -> Experiment {
+        match self.last {
+            None => Experiment::Idle,
+            Some(_) if self.running(seq) => Experiment::Running,
+            Some(r) => {
+                self.last = None;
+                Experiment::Ended(MotorAngles {
+                    theta_a: r.theta_a_ref,
+                    theta_b: r.theta_b_ref,
+                })
+            }
+        }
+    }
+}
+
 /// Run the inverter until SIGINT/SIGTERM.
 pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result<(), InverterError> {
     let mut tracker = SetpointTracker::new(rig, cfg)?;
@@ -311,6 +366,12 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
     let setpoints = bus.subscriber::<JointSetpoint>()?;
     let status = bus.publisher::<SetpointStatus>()?;
     let references = bus.publisher::<MotorReference>()?;
+    // Experiment references on the same topic (see `ExperimentGate`).
+    let experiment_refs = bus.subscriber::<MotorReference>()?;
+    let mut gate = ExperimentGate::default();
+    let mut deferred: Vec<JointSetpoint> = Vec::new();
+    let mut standing_aside = false;
+    let (mut last_seq, mut last_theta_j) = (0u64, 0.0f64);
     let mut waiter = vsj_bus::Waiter::new()?;
     waiter.watch(&sensors)?;
     waiter.watch(&setpoints)?;
@@ -334,6 +395,24 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
         let mut pending = Vec::new();
         if let Err(e) = setpoints.drain(|sp| pending.push(sp)) {
             tracing::warn!("setpoint receive failed: {e}");
+        }
+        let _ = experiment_refs.drain(|r| gate.observe(&r));
+        match gate.poll(last_seq) {
+            Experiment::Idle => {}
+            // Setpoints wait until the experiment ends.
+            Experiment::Running => {
+                if !standing_aside {
+                    standing_aside = true;
+                    tracing::info!("an experiment publishes the motor references: standing aside");
+                }
+                deferred.append(&mut pending);
+            }
+            Experiment::Ended(angles) => {
+                standing_aside = false;
+                tracker.resume(angles, last_theta_j);
+                tracing::info!("experiment over: continuing from its last reference");
+                pending.splice(0..0, deferred.drain(..));
+            }
         }
         for sp in pending {
             if last_setpoint_id == Some(sp.id) {
@@ -386,6 +465,12 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
         }
         let Ok(Some(s)) = sensors.latest() else { continue };
         now_us = s.rig_time_us;
+        (last_seq, last_theta_j) = (s.seq, s.theta_j);
+        if gate.running(s.seq) {
+            started = true;
+            health.cycle();
+            continue; // the experiment publishes the references
+        }
         let measured = MotorAngles {
             theta_a: s.theta_a,
             theta_b: s.theta_b,
@@ -449,4 +534,36 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
     }
     health.set_state(Health::STOPPING);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn experiment_references_pause_the_inverter_and_hand_back_once() {
+        let mut gate = ExperimentGate::default();
+        assert_eq!(gate.poll(10), Experiment::Idle);
+        gate.observe(&MotorReference {
+            seq: 10,
+            setpoint_id: 7,
+            ..MotorReference::default()
+        });
+        assert_eq!(gate.poll(11), Experiment::Idle);
+        gate.observe(&MotorReference {
+            seq: 12,
+            setpoint_id: EXPERIMENT_SETPOINT_ID,
+            theta_a_ref: 500.0,
+            theta_b_ref: 501.0,
+            ..MotorReference::default()
+        });
+        assert!(gate.running(12 + EXPERIMENT_HANDBACK_CYCLES));
+        assert_eq!(gate.poll(12 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Running);
+        let last = MotorAngles {
+            theta_a: 500.0,
+            theta_b: 501.0,
+        };
+        assert_eq!(gate.poll(13 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Ended(last));
+        assert_eq!(gate.poll(14 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Idle);
+    }
 }

@@ -228,7 +228,9 @@ fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
     for f in [10.0, 40.0, 90.0] {
         let mut pid = MotorLoops::new(gains);
         let (base_a, base_b) = (l.last.theta_a, l.last.theta_b);
-        let amp = 0.5;
+        // Small enough to stay linear: 0.5 rad at 90 Hz would need J_m A w^2 = 1.6 N m,
+        // beyond the 1 N m limit, and saturation would decide the answer.
+        let amp = 0.005;
         let (mut num_re, mut num_im, mut den_re, mut den_im) = (0.0, 0.0, 0.0, 0.0);
         let n = 2000;
         for k in 0..n {
