@@ -81,6 +81,8 @@ pub struct Pid {
     integral: f64,
     velocity: f64,
     last_measurement: Option<f64>,
+    /// P + D + feed-forward of the previous [`Pid::track`] cycle.
+    last_rest: Option<f64>,
 }
 
 impl Pid {
@@ -91,6 +93,7 @@ impl Pid {
             integral: 0.0,
             velocity: 0.0,
             last_measurement: None,
+            last_rest: None,
         }
     }
 
@@ -129,6 +132,51 @@ impl Pid {
         self.integral = (applied_torque - rest).clamp(-g.integral_limit, g.integral_limit);
     }
 
+    /// Standby tracking, once per cycle while another controller is in charge: update the
+    /// velocity estimate exactly as [`Pid::update`] would, and set the integrator so that
+    /// this cycle's output equals `applied` (N m), the torque the rig applies. The first
+    /// real update then continues from it with the same increments the controller in
+    /// charge would have made: a bumpless transfer.
+    pub fn track(
+        &mut self,
+        reference: f64,
+        reference_velocity: f64,
+        feed_forward: f64,
+        measurement: f64,
+        dt: f64,
+        applied: f64,
+    ) {
+        let g = self.gains;
+        if !(dt.is_finite() && dt > 0.0 && measurement.is_finite() && reference.is_finite() && applied.is_finite()) {
+            return;
+        }
+        let raw_velocity = self.last_measurement.map_or(0.0, |m| (measurement - m) / dt);
+        self.last_measurement = Some(measurement);
+        self.velocity = if g.derivative_filter_hz > 0.0 {
+            let a = (-std::f64::consts::TAU * g.derivative_filter_hz * dt).exp();
+            a * self.velocity + (1.0 - a) * raw_velocity
+        } else {
+            raw_velocity
+        };
+        let ref_velocity = if reference_velocity.is_finite() {
+            reference_velocity
+        } else {
+            0.0
+        };
+        let ff = if feed_forward.is_finite() { feed_forward } else { 0.0 };
+        let error = reference - measurement;
+        let rest = g.kp * error + g.kd * (ref_velocity - self.velocity) + ff;
+        // `applied` is the torque commanded one cycle ago: anchor the integrator to the
+        // previous cycle's terms, then integrate this cycle as `update` would, so that
+        // this loop's output would be what the controller in charge commands now.
+        let integral = match self.last_rest {
+            Some(prev) => applied - prev + g.ki * error * dt,
+            None => applied - rest,
+        };
+        self.integral = integral.clamp(-g.integral_limit, g.integral_limit);
+        self.last_rest = Some(rest);
+    }
+
     /// One update: reference angle (rad) and velocity (rad/s), feed-forward torque (N m),
     /// measured angle (rad), time since the last update `dt` (s).
     pub fn update(
@@ -139,6 +187,7 @@ impl Pid {
         measurement: f64,
         dt: f64,
     ) -> PidOutput {
+        self.last_rest = None;
         let g = self.gains;
         if !(dt.is_finite() && dt > 0.0 && measurement.is_finite() && reference.is_finite()) {
             // Nothing sensible to compute: hold the last integrator output, no P or D.
@@ -252,6 +301,32 @@ mod tests {
         pid.initialize(10.0, 0.0, 0.05, 10.01, 0.0, 0.2);
         let out = pid.update(10.0, 0.0, 0.05, 10.01, 1e-3);
         assert!((out.torque - 0.2).abs() < 1e-3, "first torque {}", out.torque);
+    }
+
+    #[test]
+    fn tracking_then_taking_over_continues_the_controller_in_charge() {
+        // Two identical loops see the same samples; one is in charge from the start, the
+        // other tracks its output and takes over: from then on their outputs agree.
+        let (mut leader, mut follower) = (Pid::new(gains()), Pid::new(gains()));
+        let mut th = 0.0f64;
+        let mut last = 0.0;
+        for k in 0..200 {
+            let reference = 0.2 * (k as f64 * 0.01).sin();
+            let out = leader.update(reference, 0.0, 0.05, th, 1e-3);
+            if k < 100 {
+                follower.track(reference, 0.0, 0.05, th, 1e-3, last);
+            } else {
+                let f = follower.update(reference, 0.0, 0.05, th, 1e-3);
+                assert!(
+                    (f.torque - out.torque).abs() < 1e-9,
+                    "cycle {k}: {} vs {}",
+                    f.torque,
+                    out.torque
+                );
+            }
+            last = out.torque;
+            th += 0.5 * (reference - th) + 1e-4 * ((k * 37) % 7) as f64;
+        }
     }
 
     #[test]

@@ -88,12 +88,12 @@ impl MotorLoops {
             ),
             None => (s.theta_a, s.theta_b, 0.0, 0.0, s.torque_a, s.torque_b),
         };
+        let dt = if dt > 0.0 && dt < 0.1 { dt } else { 1e-3 };
         if !active {
-            self.a.initialize(ra, wa, fa, s.theta_a, s.omega_a, s.torque_a);
-            self.b.initialize(rb, wb, fb, s.theta_b, s.omega_b, s.torque_b);
+            self.a.track(ra, wa, fa, s.theta_a, dt, s.torque_a);
+            self.b.track(rb, wb, fb, s.theta_b, dt, s.torque_b);
             return (s.torque_a, s.torque_b);
         }
-        let dt = if dt > 0.0 && dt < 0.1 { dt } else { 1e-3 };
         let oa = self.a.update(ra, wa, fa, s.theta_a, dt);
         let ob = self.b.update(rb, wb, fb, s.theta_b, dt);
         (oa.torque, ob.torque)
