@@ -150,20 +150,9 @@ impl Pid {
         if !(dt.is_finite() && dt > 0.0 && measurement.is_finite() && reference.is_finite() && applied.is_finite()) {
             return;
         }
-        let raw_velocity = self.last_measurement.map_or(0.0, |m| (measurement - m) / dt);
-        self.last_measurement = Some(measurement);
-        self.velocity = if g.derivative_filter_hz > 0.0 {
-            let a = (-std::f64::consts::TAU * g.derivative_filter_hz * dt).exp();
-            a * self.velocity + (1.0 - a) * raw_velocity
-        } else {
-            raw_velocity
-        };
-        let ref_velocity = if reference_velocity.is_finite() {
-            reference_velocity
-        } else {
-            0.0
-        };
-        let ff = if feed_forward.is_finite() { feed_forward } else { 0.0 };
+        self.measure_velocity(measurement, dt);
+        let ref_velocity = finite_or_zero(reference_velocity);
+        let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let rest = g.kp * error + g.kd * (ref_velocity - self.velocity) + ff;
         // `applied` is the torque commanded one cycle ago: anchor the integrator to the
@@ -175,6 +164,20 @@ impl Pid {
         };
         self.integral = integral.clamp(-g.integral_limit, g.integral_limit);
         self.last_rest = Some(rest);
+    }
+
+    /// The velocity estimate the derivative acts on: the backward difference of the
+    /// measurement (rad/s), through the optional first-order filter.
+    fn measure_velocity(&mut self, measurement: f64, dt: f64) {
+        let raw = self.last_measurement.map_or(0.0, |m| (measurement - m) / dt);
+        self.last_measurement = Some(measurement);
+        let fc = self.gains.derivative_filter_hz;
+        self.velocity = if fc > 0.0 {
+            let a = (-std::f64::consts::TAU * fc * dt).exp();
+            a * self.velocity + (1.0 - a) * raw
+        } else {
+            raw
+        };
     }
 
     /// One update: reference angle (rad) and velocity (rad/s), feed-forward torque (N m),
@@ -200,20 +203,9 @@ impl Pid {
                 ..PidOutput::default()
             };
         }
-        let raw_velocity = self.last_measurement.map_or(0.0, |m| (measurement - m) / dt);
-        self.last_measurement = Some(measurement);
-        self.velocity = if g.derivative_filter_hz > 0.0 {
-            let a = (-std::f64::consts::TAU * g.derivative_filter_hz * dt).exp();
-            a * self.velocity + (1.0 - a) * raw_velocity
-        } else {
-            raw_velocity
-        };
-        let ref_velocity = if reference_velocity.is_finite() {
-            reference_velocity
-        } else {
-            0.0
-        };
-        let ff = if feed_forward.is_finite() { feed_forward } else { 0.0 };
+        self.measure_velocity(measurement, dt);
+        let ref_velocity = finite_or_zero(reference_velocity);
+        let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let p = g.kp * error;
         let d = g.kd * (ref_velocity - self.velocity);
@@ -235,6 +227,11 @@ impl Pid {
             saturated: torque != unsat,
         }
     }
+}
+
+/// `v`, or 0 when it is not finite (a missing feed-forward or reference velocity).
+fn finite_or_zero(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
 }
 
 #[cfg(test)]
