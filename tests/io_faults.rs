@@ -41,6 +41,21 @@ fn launch_with_sim_args(dir: &std::path::Path, extra: &[&str]) -> PathBuf {
     path
 }
 
+/// Every SensorSample published during `d`, from a fresh subscriber.
+fn record_sensors(stack: &Stack, d: Duration) -> Vec<SensorSample> {
+    let bus = Bus::open(&stack.instance, "test-sensors").expect("bus");
+    let sensors = bus.subscriber::<SensorSample>().expect("sensors");
+    let _ = bus.sleep(Duration::from_millis(200));
+    sensors.drain(|_| {}).expect("drain");
+    let mut got = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < d {
+        sensors.drain(|s| got.push(s)).expect("drain");
+        let _ = bus.sleep(Duration::from_millis(20));
+    }
+    got
+}
+
 #[test]
 fn samples_arrive_at_the_rate_without_gaps_and_corruption_is_counted() {
     let dir = std::env::temp_dir().join(format!("vsj-io-faults-{}", std::process::id()));
@@ -48,16 +63,7 @@ fn samples_arrive_at_the_rate_without_gaps_and_corruption_is_counted() {
     let launch = launch_with_sim_args(&dir, &["--corrupt-probability", "0.02"]);
     let mut stack = Stack::start("iocorrupt", &launch);
     stack.wait_running(&[("rig-sim", 0), ("io", 0)], Duration::from_secs(60));
-    let bus = Bus::open(&stack.instance, "test-sensors").expect("bus");
-    let sensors = bus.subscriber::<SensorSample>().expect("sensors");
-    let _ = bus.sleep(Duration::from_millis(200));
-    sensors.drain(|_| {}).expect("drain");
-    let mut got: Vec<SensorSample> = Vec::new();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(5) {
-        sensors.drain(|s| got.push(s)).expect("drain");
-        let _ = bus.sleep(Duration::from_millis(20));
-    }
+    let got = record_sensors(&stack, Duration::from_secs(5));
     let _ = std::fs::remove_dir_all(&dir);
     assert!(got.len() > 1000, "{} samples in 5 s", got.len());
     let span_s = (got[got.len() - 1].rig_time_us - got[0].rig_time_us) as f64 * 1e-6;
@@ -85,16 +91,7 @@ fn samples_arrive_at_the_rate_without_gaps_and_corruption_is_counted() {
 fn clean_line_has_no_sequence_gaps() {
     let mut stack = Stack::start("ioclean", &config("launch.toml"));
     stack.wait_running(&[("rig-sim", 0), ("io", 0)], Duration::from_secs(60));
-    let bus = Bus::open(&stack.instance, "test-sensors").expect("bus");
-    let sensors = bus.subscriber::<SensorSample>().expect("sensors");
-    let _ = bus.sleep(Duration::from_millis(200));
-    sensors.drain(|_| {}).expect("drain");
-    let mut got: Vec<SensorSample> = Vec::new();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(5) {
-        sensors.drain(|s| got.push(s)).expect("drain");
-        let _ = bus.sleep(Duration::from_millis(20));
-    }
+    let got = record_sensors(&stack, Duration::from_secs(5));
     assert!(got.len() > 4000, "{} samples in 5 s", got.len());
     let gaps: Vec<(u64, u64)> = got
         .windows(2)
