@@ -4,7 +4,6 @@ use std::fmt::Write as _;
 use std::io::{IsTerminal as _, Write as _};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
@@ -20,7 +19,7 @@ pub struct UpArgs {
     /// Launch file: which processes to start, in which order, how to restart them.
     #[arg(long, value_name = "FILE", default_value = "config/launch.toml")]
     launch: PathBuf,
-    /// No live status line (for services, scripts and tests): logs go to stderr, and a
+    /// No dashboard (for services, scripts and tests): logs go to stderr, and a
     /// plain status line to stdout when a process changes state and every 10 s.
     #[arg(long)]
     headless: bool,
@@ -29,35 +28,28 @@ pub struct UpArgs {
     control: bool,
 }
 
-/// How often the live status line is redrawn.
-const REFRESH: Duration = Duration::from_millis(500);
 /// How often the plain status line is printed when nothing changes.
 const PLAIN_PERIOD: Duration = Duration::from_secs(10);
-
-/// Set while a live status line is on the terminal: log lines clear it first.
-static LIVE_LINE: AtomicBool = AtomicBool::new(false);
 
 /// While the dashboard owns the terminal, `vsj up`'s own log goes to this file.
 static LOG_FILE: std::sync::OnceLock<std::sync::Mutex<std::fs::File>> = std::sync::OnceLock::new();
 
-/// The log writer of `vsj`: stderr, first clearing `vsj up`'s live status line (it is
-/// redrawn at the next refresh).
+/// The log writer of `vsj`: stderr, or `vsj up`'s log file while the dashboard owns the
+/// terminal.
 pub struct LogWriter;
 
 impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for LogWriter {
-    type Writer = ClearingStderr;
+    type Writer = LogSink;
 
     fn make_writer(&'a self) -> Self::Writer {
-        ClearingStderr { cleared: false }
+        LogSink
     }
 }
 
 /// See [`LogWriter`].
-pub struct ClearingStderr {
-    cleared: bool,
-}
+pub struct LogSink;
 
-impl std::io::Write for ClearingStderr {
+impl std::io::Write for LogSink {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         if let Some(file) = LOG_FILE.get() {
             let mut f = file
@@ -65,15 +57,7 @@ impl std::io::Write for ClearingStderr {
                 .map_err(|_| std::io::Error::other("log file lock poisoned"))?;
             return f.write(buf);
         }
-        let mut err = std::io::stderr().lock();
-        if !self.cleared && LIVE_LINE.load(Ordering::Relaxed) {
-            self.cleared = true;
-            // The live line is on stdout; both go to the same terminal.
-            let mut out = std::io::stdout().lock();
-            let _ = out.write_all(b"\r\x1b[2K");
-            let _ = out.flush();
-        }
-        err.write(buf)
+        std::io::stderr().lock().write(buf)
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
@@ -97,12 +81,11 @@ pub fn up(rig: &Path, instance: &Instance, args: &UpArgs, out: Output) -> anyhow
     if on_terminal {
         return up_with_dashboard(launcher, instance, args);
     }
-    let mut view = StatusView::new(&launcher, false, out.json)?;
+    let mut view = StatusView::new(&launcher, out.json)?;
     let result = launcher.run(|l| {
         view.tick(l);
         ControlFlow::Continue(())
     });
-    view.finish(&launcher);
     if let Err(e) = &result
         && let Some(log) = e.log_file()
     {
@@ -171,13 +154,12 @@ fn up_with_dashboard(mut launcher: Launcher, instance: &Instance, args: &UpArgs)
     Ok(())
 }
 
-/// The foreground status: a live line on a terminal, plain lines otherwise.
+/// The headless foreground status: a plain line on every state change and every 10 s.
 struct StatusView {
     sensors: Subscriber<SensorSample>,
     io: Subscriber<IoStatus>,
     last_sensor: Option<SensorSample>,
     last_io: Option<IoStatus>,
-    live: bool,
     json: bool,
     last_draw: Option<Instant>,
     last_states: Vec<(String, u8, u32)>,
@@ -201,7 +183,7 @@ struct ProcLine<'a> {
 }
 
 impl StatusView {
-    fn new(launcher: &Launcher, live: bool, json: bool) -> anyhow::Result<Self> {
+    fn new(launcher: &Launcher, json: bool) -> anyhow::Result<Self> {
         let bus = launcher.bus();
         Ok(Self {
             // Only the newest sample matters here.
@@ -209,7 +191,6 @@ impl StatusView {
             io: bus.subscriber_with_buffer::<IoStatus>(1)?,
             last_sensor: None,
             last_io: None,
-            live,
             json,
             last_draw: None,
             last_states: Vec::new(),
@@ -225,9 +206,8 @@ impl StatusView {
             .map(|e| (e.name_str().to_owned(), e.state, e.restarts))
             .collect();
         let changed = states != self.last_states;
-        let period = if self.live { REFRESH } else { PLAIN_PERIOD };
-        let due = self.last_draw.is_none_or(|t| now.duration_since(t) >= period);
-        if !(due || (changed && !self.live)) {
+        let due = self.last_draw.is_none_or(|t| now.duration_since(t) >= PLAIN_PERIOD);
+        if !(due || changed) {
             return;
         }
         self.last_states = states;
@@ -241,24 +221,12 @@ impl StatusView {
         let mut stdout = std::io::stdout().lock();
         let result = if self.json {
             writeln!(stdout, "{}", self.json_line(&table))
-        } else if self.live {
-            LIVE_LINE.store(true, Ordering::Relaxed);
-            write!(stdout, "\r\x1b[2K{}", self.text_line(&table)).and_then(|()| stdout.flush())
         } else {
             writeln!(stdout, "{}", self.text_line(&table))
         };
         // stdout closed (a pipe whose reader went away): keep supervising silently.
         if result.is_err() {
             self.json = false;
-            self.live = false;
-        }
-    }
-
-    fn finish(&mut self, launcher: &Launcher) {
-        if self.live {
-            LIVE_LINE.store(false, Ordering::Relaxed);
-            let mut stdout = std::io::stdout().lock();
-            let _ = writeln!(stdout, "\r\x1b[2K{}", self.text_line(&launcher.table()));
         }
     }
 
