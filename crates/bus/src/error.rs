@@ -261,6 +261,13 @@ pub enum WaitError {
         #[source]
         source: Source,
     },
+    /// Polling the listeners' descriptors failed (not a timeout and not a signal).
+    #[error("polling the listeners failed")]
+    Poll {
+        /// The system error.
+        #[source]
+        source: std::io::Error,
+    },
     /// The waiter watches no topic, so waiting would never wake.
     #[error("the waiter watches no topic")]
     Empty,

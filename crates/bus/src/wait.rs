@@ -170,6 +170,10 @@ impl Waiter {
                 Some(d) => d.saturating_duration_since(Instant::now()),
                 None => Duration::MAX,
             };
+            // iceoryx2's wait set sleeps in epoll, whose timeout is whole milliseconds
+            // (rounded up): a 250 us deadline would become 1 ms. So sleep here, to the
+            // nanosecond, and let the wait set only collect what is already pending.
+            let readable = self.poll_listeners(remaining)?;
             let mut notified = false;
             let mut listener_error = None;
             let result = self.waitset.wait_and_process_once_with_timeout(
@@ -189,7 +193,7 @@ impl Waiter {
                     }
                     CallbackProgression::Continue
                 },
-                remaining,
+                Duration::ZERO,
             );
             if let Some(e) = listener_error {
                 return Err(e);
@@ -208,15 +212,59 @@ impl Waiter {
                     if notified {
                         return Ok(WaitOutcome::Notified);
                     }
-                    if remaining.is_zero() {
-                        return Ok(WaitOutcome::Timeout);
-                    }
                 }
             }
-            // Woken without a notification of ours before the deadline: wait on.
-            if deadline.is_some_and(|d| Instant::now() >= d) {
+            // Timed out, or woken by a signal or a descriptor with nothing of ours.
+            if readable == Poll::TimedOut || deadline.is_some_and(|d| Instant::now() >= d) {
                 return Ok(WaitOutcome::Timeout);
             }
         }
     }
+
+    /// Sleeps until a listener's descriptor is readable, `timeout` passes
+    /// (`Duration::MAX`: never) or a signal arrives; `ppoll` takes the timeout in
+    /// nanoseconds.
+    #[allow(unsafe_code)]
+    fn poll_listeners(&self, timeout: Duration) -> Result<Poll, WaitError> {
+        let mut fds: Vec<libc::pollfd> = self
+            .listeners
+            .iter()
+            .map(|(_, listener)| libc::pollfd {
+                // SAFETY: the descriptor is only polled, never closed or read here; the
+                // listener owns it and outlives this call.
+                fd: unsafe { listener.file_descriptor().native_handle() },
+                events: libc::POLLIN,
+                revents: 0,
+            })
+            .collect();
+        let ts = (timeout != Duration::MAX).then(|| libc::timespec {
+            tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos()),
+        });
+        let ts_ptr = ts.as_ref().map_or(core::ptr::null(), core::ptr::from_ref);
+        let nfds = libc::nfds_t::try_from(fds.len()).unwrap_or(libc::nfds_t::MAX);
+        // SAFETY: `fds` is a valid array of `nfds` pollfd, `ts_ptr` null or a valid
+        // timespec, and a null signal mask keeps the thread's mask; all live across the call.
+        let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), nfds, ts_ptr, core::ptr::null()) };
+        match rc {
+            0 => Ok(Poll::TimedOut),
+            n if n > 0 => Ok(Poll::Readable),
+            _ => {
+                let err = std::io::Error::last_os_error();
+                if err.kind() == std::io::ErrorKind::Interrupted {
+                    Ok(Poll::Interrupted)
+                } else {
+                    Err(WaitError::Poll { source: err })
+                }
+            }
+        }
+    }
+}
+
+/// What [`Waiter::poll_listeners`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Poll {
+    Readable,
+    TimedOut,
+    Interrupted,
 }
