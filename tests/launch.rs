@@ -71,6 +71,20 @@ fn stack_comes_up_restarts_a_killed_process_and_stops_cleanly() {
     let before = seq_of(&status).unwrap_or(seq).max(seq);
     wait_data_flowing(&mut stack, before, long);
 
+    // The loop's processes run real-time (SCHED_FIFO, launch.toml), the restarted one
+    // too; without the privilege the launcher says so and they run at their niceness.
+    let rig_sim = Stack::process(&status, "rig-sim")
+        .and_then(|p| p["pid"].as_u64())
+        .and_then(|p| u32::try_from(p).ok())
+        .expect("rig-sim pid");
+    let new_io = new_io.and_then(|p| u32::try_from(p).ok()).expect("io pid");
+    if effective_uid() == Some(0) {
+        assert_eq!(vsj_launch::realtime_priority_of(rig_sim), Some(70), "rig-sim");
+        assert_eq!(vsj_launch::realtime_priority_of(new_io), Some(60), "restarted io");
+    } else {
+        assert!(stack.output().contains("real-time priority 60 (SCHED_FIFO) refused"));
+    }
+
     // Human output names every section.
     let out = vsj(&["status", "--instance", stack.instance.as_str()], long);
     let text = String::from_utf8_lossy(&out.stdout);
@@ -103,6 +117,13 @@ fn stack_comes_up_restarts_a_killed_process_and_stops_cleanly() {
     let out = vsj(&["status", "--instance", stack.instance.as_str()], long);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nothing is running"));
+}
+
+/// This process's effective user id, from /proc/self/status.
+fn effective_uid() -> Option<u32> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("Uid:"))?;
+    line.split_whitespace().nth(2)?.parse().ok()
 }
 
 /// Writes a launch file into `dir` and returns its path.

@@ -73,6 +73,15 @@ pub struct ProcessSpec {
     /// negative value needs privileges; without them it is silently not applied.
     #[serde(default)]
     pub nice: i32,
+    /// Real-time priority, 1 (lowest) ..= 99 under `SCHED_FIFO`; 0 (default): the
+    /// normal time-sharing scheduler at [`ProcessSpec::nice`]. A real-time process
+    /// preempts every normal one the moment it wakes, so a process starting up, a CLI
+    /// or a compiler cannot delay a control cycle. It needs root, `CAP_SYS_NICE` or an
+    /// `rtprio` limit; refused, the process runs at its niceness and the launcher warns.
+    /// Give it only to processes that block between cycles (the loop's): one that spins
+    /// takes a whole core.
+    #[serde(default)]
+    pub realtime_priority: u8,
 }
 
 /// Default of [`ProcessSpec::ready_timeout_ms`].
@@ -241,6 +250,7 @@ impl ProcessSpec {
             restart_window_s: DEFAULT_RESTART_WINDOW_S,
             stop_timeout_ms: DEFAULT_STOP_TIMEOUT_MS,
             nice: 0,
+            realtime_priority: 0,
         }
     }
 
@@ -321,6 +331,12 @@ impl LaunchConfig {
             }
             if !(-20..=19).contains(&p.nice) {
                 c.fail(&key("nice"), format!("must be within -20..=19 (got {})", p.nice));
+            }
+            if p.realtime_priority > 99 {
+                c.fail(
+                    &key("realtime_priority"),
+                    format!("must be within 0..=99 (got {})", p.realtime_priority),
+                );
             }
             if p.bin.trim().is_empty() {
                 c.fail(&key("bin"), "must name a program");

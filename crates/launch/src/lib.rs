@@ -7,7 +7,8 @@
 //! - starts the processes one after the other in dependency order (`after`), each
 //!   with `VSJ_INSTANCE` set and its output appended to
 //!   `<runtime dir>/logs/<name>.log`, and waits until each is ready (a
-//!   [`Health`](vsj_bus::Health) report from its pid, or just started);
+//!   [`Health`](vsj_bus::Health) report from its pid, or just started), at its
+//!   niceness and, for the loop's processes, a `SCHED_FIFO` real-time priority;
 //! - polls them, restarts exited ones per policy with exponential back-off, and gives
 //!   up on a process that exhausts its restart budget (the stack runs on without it);
 //! - publishes the [`ProcessTable`](vsj_bus::ProcessTable) on
@@ -52,5 +53,5 @@ pub mod supervisor;
 
 pub use config::{LaunchConfig, ProcessSpec, Ready, RestartPolicy, Role};
 pub use policy::{Backoff, RestartBudget, RestartDecision};
-pub use signal::{Signal, is_alive, send_signal};
+pub use signal::{Signal, is_alive, realtime_priority_of, send_signal};
 pub use supervisor::{LAUNCHER_NODE, LaunchError, LaunchOptions, Launcher, Phase, describe_exit, log_file, log_tail};

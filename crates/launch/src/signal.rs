@@ -59,6 +59,22 @@ pub fn send_signal(pid: u32, signal: Signal) -> io::Result<()> {
     kill(pid, signal.number())
 }
 
+/// The real-time (`SCHED_FIFO` or `SCHED_RR`) priority process `pid` runs at; `None`
+/// when it runs under a normal policy or cannot be read.
+#[must_use]
+#[allow(unsafe_code)]
+pub fn realtime_priority_of(pid: u32) -> Option<u8> {
+    let pid = libc::pid_t::try_from(pid).ok()?;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain system calls on a pid; `param` is a valid, exclusively borrowed
+    // sched_param that sched_getparam only writes into.
+    let (policy, rc) = unsafe { (libc::sched_getscheduler(pid), libc::sched_getparam(pid, &raw mut param)) };
+    if rc != 0 || (policy != libc::SCHED_FIFO && policy != libc::SCHED_RR) {
+        return None;
+    }
+    u8::try_from(param.sched_priority).ok()
+}
+
 /// Whether process `pid` exists (it may be a zombie not reaped yet).
 #[must_use]
 pub fn is_alive(pid: u32) -> bool {
@@ -102,10 +118,11 @@ fn kill(pid: u32, signal: libc::c_int) -> io::Result<()> {
 ///   node lock would keep the launcher's node "alive" after the launcher died, and
 ///   hold its services open.
 #[allow(unsafe_code)]
-pub fn prepare_child(command: &mut Command, nice: i32) {
+pub fn prepare_child(command: &mut Command, nice: i32, realtime_priority: u8) {
     let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
     // SAFETY: the closure runs in the forked child before exec and only makes
-    // async-signal-safe system calls (prctl, getppid, close_range, fcntl); it allocates
+    // async-signal-safe system calls (prctl, getppid, setpriority, sched_setscheduler,
+    // close_range, fcntl); it allocates
     // only on the error path (a failed spawn, which std reports through its pipe).
     unsafe {
         command.pre_exec(move || {
@@ -119,6 +136,13 @@ pub fn prepare_child(command: &mut Command, nice: i32) {
             if nice != 0 {
                 // Best effort: without privileges a negative niceness is refused.
                 let _ = libc::setpriority(libc::PRIO_PROCESS, 0, nice);
+            }
+            if realtime_priority > 0 {
+                // Best effort too; the launcher reads the policy back and warns.
+                let param = libc::sched_param {
+                    sched_priority: libc::c_int::from(realtime_priority),
+                };
+                let _ = libc::sched_setscheduler(0, libc::SCHED_FIFO, &raw const param);
             }
             let first: libc::c_uint = 3;
             let all = libc::syscall(
@@ -182,7 +206,7 @@ mod tests {
             let mut command = Command::new("sh");
             command.args(["-c", &format!("[ -e /proc/self/fd/{fd} ] && echo open || echo closed")]);
             if prepared {
-                prepare_child(&mut command, 0);
+                prepare_child(&mut command, 0, 0);
             }
             let out = command.output().unwrap();
             String::from_utf8_lossy(&out.stdout).trim().to_owned()

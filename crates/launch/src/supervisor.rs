@@ -20,7 +20,7 @@ use vsj_bus::{
 
 use crate::config::{LaunchConfig, ProcessSpec, Ready, expand};
 use crate::policy::{Backoff, RestartBudget, RestartDecision};
-use crate::signal::{Signal, is_alive, prepare_child, send_signal, signal_name};
+use crate::signal::{Signal, is_alive, prepare_child, realtime_priority_of, send_signal, signal_name};
 
 /// The iceoryx2 node name of the launcher (`vsj up`); also the name of its
 /// [`Health`]. Two launchers of one instance are refused.
@@ -1279,7 +1279,7 @@ fn spawn_child(
         // Its own process group: a Ctrl-C in the terminal reaches only the
         // launcher, which then stops the stack in order.
         .process_group(0);
-    prepare_child(&mut command, spec.nice);
+    prepare_child(&mut command, spec.nice, spec.realtime_priority);
     let child = command.spawn().map_err(spawn_error)?;
     info!(
         "started {} (pid {}): {command_line}; log {}",
@@ -1287,6 +1287,13 @@ fn spawn_child(
         child.id(),
         log_path.display()
     );
+    if spec.realtime_priority > 0 && realtime_priority_of(child.id()) != Some(spec.realtime_priority) {
+        warn!(
+            "{}: real-time priority {} (SCHED_FIFO) refused: it needs root, CAP_SYS_NICE or an rtprio \
+             limit (limits.conf); it runs at nice {} and may miss deadlines under load",
+            spec.name, spec.realtime_priority, spec.nice
+        );
+    }
     Ok(child)
 }
 
