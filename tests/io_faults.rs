@@ -187,3 +187,37 @@ fn a_killed_vsj_io_lets_the_firmware_watchdog_disable_the_motors() {
             .map(|_| ())
     });
 }
+
+#[test]
+fn a_stopped_vsj_io_disables_the_motors_itself_before_it_exits() {
+    let mut stack = Stack::start("iostop", &config("launch.toml"));
+    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0), ("pid", 0)], Duration::from_secs(60));
+    let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
+    let truth = bus.subscriber::<SimTruth>().expect("truth");
+    let mut log: Vec<SimTruth> = Vec::new();
+    wait_for(Duration::from_secs(30), "motors enabled", || {
+        truth.drain(|t| log.push(t)).ok()?;
+        let _ = bus.sleep(Duration::from_millis(20));
+        log.last().filter(|t| t.motors_enabled == 3).map(|_| ())
+    });
+    truth.drain(|t| log.push(t)).expect("drain");
+    let stopped_after = log.last().map(|t| t.rig_time_us).expect("truth");
+    // SIGTERM, as `vsj up` sends on Ctrl-C: vsj-io holds, sends disable commands, exits.
+    send_signal(pid_of(&s, "io"), Signal::Term).expect("SIGTERM io");
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(400) {
+        truth.drain(|t| log.push(t)).expect("drain");
+        let _ = bus.sleep(Duration::from_millis(10));
+    }
+    let off = log
+        .iter()
+        .find(|t| t.rig_time_us > stopped_after && t.motors_enabled == 0)
+        .expect("motors switched off");
+    assert_eq!(
+        off.watchdog_tripped, 0,
+        "vsj-io's disable command, not the watchdog, switched them off"
+    );
+    let off_after_ms = (off.rig_time_us - stopped_after) as f64 * 1e-3;
+    eprintln!("motors off {off_after_ms:.1} ms (rig time) after SIGTERM to vsj-io, by its disable command");
+    assert!(off_after_ms < 50.0, "motors off only after {off_after_ms:.1} ms");
+}

@@ -716,6 +716,8 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     }
                     continue;
                 }
+                // A signal (SIGTERM: the shutdown above disables the motors first).
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => {
                     tracing::warn!("port {} lost: {e}", path.display());
                     break;
