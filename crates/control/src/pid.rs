@@ -1,7 +1,10 @@
 //! A motor position PID loop with an explicit `dt`, after the paper's motor-side control.
 //!
-//! - **Derivative on the measurement** (plus the reference's own velocity as feed-forward),
-//!   so a step in the reference does not kick the output.
+//! - **Derivative on the measurement**, so a step in the reference does not kick the
+//!   output, and the loop is the paper's second-order low-pass (`kp / (J s^2 + kd s + kp)`,
+//!   about 90 Hz with the default gains). Optionally a share of the reference's own
+//!   velocity is fed forward ([`PidGains::velocity_feedforward`]): less tracking lag, but
+//!   the zero it adds turns the low-pass into a resonant loop with a higher cut-off.
 //! - **Anti-windup by clamping**: the integrator only moves in a direction that does not
 //!   push a saturated output further into saturation, and its own contribution is bounded.
 //! - **Torque feed-forward**: the static load torque at the reference, from the model, so
@@ -30,6 +33,11 @@ pub struct PidGains {
     pub torque_limit: f64,
     /// Limit on the integrator's own contribution, N m.
     pub integral_limit: f64,
+    /// Share of the reference velocity fed forward through `kd`, 0 ..= 1: the derivative
+    /// term is `kd (velocity_feedforward * omega_ref - omega_measured)`. 0 (default): the
+    /// derivative acts on the measurement only.
+    #[serde(default)]
+    pub velocity_feedforward: f64,
 }
 
 impl PidGains {
@@ -46,6 +54,12 @@ impl PidGains {
             if !(v.is_finite() && v >= 0.0) {
                 out.push((k, format!("must be a finite number >= 0 (got {v})")));
             }
+        }
+        if !(0.0..=1.0).contains(&self.velocity_feedforward) {
+            out.push((
+                "velocity_feedforward",
+                format!("must be within 0 ..= 1 (got {})", self.velocity_feedforward),
+            ));
         }
         if !(self.torque_limit.is_finite() && self.torque_limit > 0.0) {
             out.push((
@@ -64,7 +78,7 @@ pub struct PidOutput {
     pub p: f64,
     /// Integral term, N m.
     pub i: f64,
-    /// Derivative term `kd (omega_ref - omega_measured)`, N m.
+    /// Derivative term `kd (velocity_feedforward * omega_ref - omega_measured)`, N m.
     pub d: f64,
     /// Feed-forward torque, N m.
     pub ff: f64,
@@ -128,7 +142,8 @@ impl Pid {
         self.last_measurement = Some(measurement);
         self.velocity = velocity;
         let g = &self.gains;
-        let rest = g.kp * (reference - measurement) + g.kd * (reference_velocity - velocity) + feed_forward;
+        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
+        let rest = g.kp * (reference - measurement) + g.kd * (ref_velocity - velocity) + feed_forward;
         self.integral = (applied_torque - rest).clamp(-g.integral_limit, g.integral_limit);
     }
 
@@ -151,7 +166,7 @@ impl Pid {
             return;
         }
         self.measure_velocity(measurement, dt);
-        let ref_velocity = finite_or_zero(reference_velocity);
+        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
         let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let rest = g.kp * error + g.kd * (ref_velocity - self.velocity) + ff;
@@ -204,7 +219,7 @@ impl Pid {
             };
         }
         self.measure_velocity(measurement, dt);
-        let ref_velocity = finite_or_zero(reference_velocity);
+        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
         let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let p = g.kp * error;
@@ -246,6 +261,7 @@ mod tests {
             derivative_filter_hz: 0.0,
             torque_limit: 1.0,
             integral_limit: 0.8,
+            velocity_feedforward: 0.0,
         }
     }
 

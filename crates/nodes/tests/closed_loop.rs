@@ -216,16 +216,16 @@ fn an_infeasible_setpoint_leaves_the_joint_where_it_was() {
 
 #[test]
 fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
-    // Sinusoidal motor reference at a few frequencies around the paper's cut-off: the
-    // amplitude ratio stays above -3 dB up to 90 Hz with the default gains (1 kHz loop,
-    // 300 us command latency).
+    // Sinusoidal motor reference at a few frequencies around the paper's cut-off: with
+    // the default gains (1 kHz loop, the worst command latency) the loop is the paper's
+    // low-pass (Fig. 7c): above -3 dB up to 90 Hz, and no resonance above it.
     // The worst case the stack allows: frame on the line (38 us at 12 Mbaud) + the
     // command deadline (250 us) + the command on the line (28 us).
     let latency = 38 + 250 + 28;
     let mut l = Loop::new(latency);
     l.run_for(2.0);
     let gains = PidConfig::load(&cfg("pid.toml")).expect("pid").gains;
-    for f in [10.0, 40.0, 90.0] {
+    for f in [10.0, 40.0, 90.0, 120.0, 150.0] {
         let mut pid = MotorLoops::new(gains);
         let (base_a, base_b) = (l.last.theta_a, l.last.theta_b);
         // Small enough to stay linear: 0.5 rad at 90 Hz would need J_m A w^2 = 1.6 N m,
@@ -268,19 +268,22 @@ fn motor_loop_bandwidth_reaches_the_papers_90_hz() {
         let gain = (num_re.hypot(num_im)) / (den_re.hypot(den_im));
         let db = 20.0 * gain.log10();
         println!("motor loop at {f} Hz: {db:.2} dB");
-        assert!(db > -3.0, "motor loop at {f} Hz: {db:.2} dB");
+        if f <= 90.0 {
+            assert!(db > -3.0, "motor loop at {f} Hz: {db:.2} dB");
+        }
+        assert!(db < 3.0, "motor loop at {f} Hz: {db:.2} dB, a resonance");
     }
 }
 
 #[test]
 fn the_loop_is_stable_at_the_worst_latency_the_deadline_allows() {
     // Frame on the line + command deadline + command on the line (config/rig.toml):
-    // beyond about 0.37 ms the default gains oscillate; vsj-io's deadline keeps later
-    // commands out (it holds instead).
+    // the default gains hold still up to about 0.7 ms and ring from about 0.8 ms (0.9 ms:
+    // they oscillate); vsj-io's deadline keeps later commands out (it holds instead).
     let rig = RigParams::load(&cfg("rig.toml")).expect("rig");
     let tx = |bytes: u64| bytes * 10 * 1_000_000 / u64::from(rig.serial.baud);
     let worst = tx(46) + u64::from(rig.io.command_deadline_us) + tx(34);
-    assert!(worst < 370, "the configured deadline allows {worst} us");
+    assert!(worst < 700, "the configured deadline allows {worst} us");
     let mut l = Loop::new(worst);
     l.run_for(2.0);
     l.tracker.request(target(30.0, 10.0), l.t_us).expect("feasible");
