@@ -193,3 +193,30 @@ fn plot_figures_writes_readable_pngs() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn vsj_pid_refuses_gains_that_are_unstable_on_the_rig() {
+    // Set M's gains on set P's ten times lighter motor: refused before it touches the bus,
+    // naming the file, the keys and why. Its own gains (the rig file's) are accepted.
+    let out = Command::new(env!("CARGO_BIN_EXE_vsj-pid"))
+        .args(["--rig", "config/rig-dyneema.toml", "--gains", "config/pid.toml"])
+        .args(["--instance", &format!("t{}-pidcheck", std::process::id())])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run vsj-pid");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for part in [
+        "config/pid.toml",
+        "gains.kp",
+        "unstable on this rig",
+        "gains.torque_limit",
+    ] {
+        assert!(err.contains(part), "{part} missing in: {err}");
+    }
+    let rig = vsj_model::RigParams::load(&PathBuf::from("config/rig-dyneema.toml")).expect("rig");
+    let own = rig
+        .control
+        .pid_gains_path(std::path::Path::new("config/rig-dyneema.toml"));
+    vsj_nodes::pid::PidConfig::load_for(&own, &rig).expect("set P's own gains pass");
+}

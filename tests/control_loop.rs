@@ -166,3 +166,55 @@ fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected(
     assert_eq!(status["setpoint"]["last_accepted"], false);
     assert!(status["loop"]["rate_hz"].as_f64().expect("rate") > 900.0);
 }
+
+#[test]
+fn the_dyneema_rig_is_a_rig_file_change_with_its_own_gains() {
+    // Set P: a ten times lighter motor with a tenth of the torque. The rig file names its
+    // gains (config/pid-dyneema.toml); the default inverter file's 7 N m/rad is below this
+    // rig's floor, so the inverter starts at the nearest feasible stiffness instead.
+    let instance = vsj_bus::Instance::unique("dyneema");
+    let rig = config("rig-dyneema.toml");
+    let mut stack = Stack::start_on_rig(instance, &config("launch.toml"), &rig);
+    let long = Duration::from_secs(60);
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        long,
+    );
+    let mut obs = Observer::new(&stack.instance);
+    // Start-up at 0 deg: 7 N m/rad is below this rig's floor (11.85), so 11.87.
+    wait_for(long, "start-up at the nearest feasible stiffness", || {
+        obs.collect_for(Duration::from_millis(200));
+        obs.truths
+            .last()
+            .filter(|t| (t.stiffness - 11.87).abs() < 0.05 && t.motors_enabled == 3)
+            .map(|_| ())
+    });
+    let (deg, k) = (20.0, 12.6);
+    let t0 = obs.now_us();
+    let out = setpoint(&stack, deg, k);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    wait_for(long, "3 s of rig time", || {
+        obs.collect_for(Duration::from_millis(100));
+        (obs.truths.last()?.rig_time_us > t0 + 3_100_000).then_some(())
+    });
+    let (t, e) = obs.at(t0 + 3_000_000);
+    assert!(
+        (t.theta_j.to_degrees() - deg).abs() < 0.5,
+        "joint at {:.3} deg",
+        t.theta_j.to_degrees()
+    );
+    assert!((t.stiffness - k).abs() / k < 0.02, "true stiffness {:.3}", t.stiffness);
+    assert!((e.force_model - t.stiffness).abs() / t.stiffness < 0.03);
+    // Holding still: no oscillation in the motor torques over the last second.
+    let last: Vec<f64> = obs
+        .truths
+        .iter()
+        .filter(|s| s.rig_time_us > t0 + 2_000_000 && s.rig_time_us <= t0 + 3_000_000)
+        .map(|s| s.torque_a)
+        .collect();
+    let mean = last.iter().sum::<f64>() / last.len() as f64;
+    let spread = last.iter().map(|x| (x - mean).abs()).fold(0.0, f64::max);
+    assert!(spread < 0.005, "motor A torque varies by {spread} N m while holding");
+    let status = stack.status().expect("status");
+    assert_eq!(status["loop"]["deadline_misses"].as_u64().map(|m| m < 10), Some(true));
+}

@@ -16,9 +16,13 @@ struct Args {
     /// Instance name.
     #[arg(long, env = "VSJ_INSTANCE")]
     instance: Option<String>,
-    /// Gains file.
-    #[arg(long, default_value = "config/pid.toml")]
-    gains: PathBuf,
+    /// Rig parameter file: its `control.pid_gains` names the gains, and its motor torque
+    /// limit bounds them.
+    #[arg(long, env = "VSJ_RIG", default_value = "config/rig.toml")]
+    rig: PathBuf,
+    /// Gains file (default: the rig file's `control.pid_gains`).
+    #[arg(long)]
+    gains: Option<PathBuf>,
     /// Controller id (default: unique per start).
     #[arg(long, env = "VSJ_CONTROLLER_ID")]
     id: Option<u64>,
@@ -39,7 +43,21 @@ fn main() {
 
 fn run(a: Args) -> anyhow::Result<()> {
     let instance = common::instance(a.instance.as_deref())?;
-    let cfg = PidConfig::load(&common::resolve_config(&a.gains))?;
+    let rig_file = common::resolve_config(&a.rig);
+    let rig = vsj_model::RigParams::load(&rig_file)?;
+    let gains_file = match &a.gains {
+        Some(g) => common::resolve_config(g),
+        None => rig.control.pid_gains_path(&rig_file),
+    };
+    let cfg = PidConfig::load_for(&gains_file, &rig)?;
+    tracing::info!(
+        "gains {}: kp {} N m/rad, ki {} N m/(rad s), kd {} N m s/rad, torque limit {} N m",
+        gains_file.display(),
+        cfg.gains.kp,
+        cfg.gains.ki,
+        cfg.gains.kd,
+        cfg.gains.torque_limit
+    );
     let id = match a.id {
         Some(0) => anyhow::bail!("--id 0 is reserved for \"no controller\""),
         Some(id) => id,

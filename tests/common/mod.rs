@@ -105,6 +105,11 @@ impl Stack {
 
     /// `vsj up` on a given instance.
     pub fn start_instance(instance: Instance, launch: &Path) -> Stack {
+        Stack::start_on_rig(instance, launch, &config("rig.toml"))
+    }
+
+    /// `vsj up` on a given instance with another rig file.
+    pub fn start_on_rig(instance: Instance, launch: &Path, rig: &Path) -> Stack {
         let turn = if HOLDS_STACKS.with(std::cell::Cell::get) {
             None
         } else {
@@ -124,7 +129,7 @@ impl Stack {
             .arg("--launch")
             .arg(launch)
             .arg("--rig")
-            .arg(config("rig.toml"))
+            .arg(rig)
             .env("VSJ_LOG", "info")
             .stdin(Stdio::null())
             .stdout(out.try_clone().expect("log file"))

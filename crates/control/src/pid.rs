@@ -71,6 +71,78 @@ impl PidGains {
     }
 }
 
+impl PidGains {
+    /// Problems with running these gains on a motor of inertia `inertia` (kg m^2) and
+    /// torque limit `torque_max` (N m), sampled every `period` (s) with each command
+    /// applied `latency` (s) after its sample: the torque limit above the motor's, or a
+    /// sampled loop that is unstable ([`PidGains::sampled_pole_radius`] >= 1).
+    pub fn problems_on(&self, inertia: f64, torque_max: f64, period: f64, latency: f64) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        if self.torque_limit > torque_max {
+            out.push((
+                "torque_limit",
+                format!(
+                    "{} N m exceeds the rig's motor limit of {torque_max} N m",
+                    self.torque_limit
+                ),
+            ));
+        }
+        let radius = self.sampled_pole_radius(inertia, period, latency);
+        if radius.is_nan() || radius >= 1.0 {
+            out.push((
+                "kp",
+                format!(
+                    "the loop is unstable on this rig: with J_m = {inertia:e} kg m^2, a {:.0} Hz loop and commands \
+                     {:.0} us after their sample its largest pole has |z| = {radius:.3} >= 1 \
+                     (kp T^2/J_m = {:.3}, kd T/J_m = {:.3}); use gains tuned for this rig",
+                    1.0 / period,
+                    latency * 1e6,
+                    self.kp * period * period / inertia,
+                    self.kd * period / inertia
+                ),
+            ));
+        }
+        out
+    }
+
+    /// The largest pole radius |z| of one motor loop closed around a free inertia
+    /// `inertia` (kg m^2), sampled every `period` (s), each command applied `latency` (s,
+    /// less than `period`) after its sample and held (the linear loop, without torque
+    /// limit or velocity filter). Below 1 the loop is stable; the closer to 1, the less
+    /// damped. Not finite for invalid arguments.
+    #[must_use]
+    pub fn sampled_pole_radius(&self, inertia: f64, period: f64, latency: f64) -> f64 {
+        if !(inertia > 0.0 && period > 0.0 && (0.0..period).contains(&latency)) {
+            return f64::NAN;
+        }
+        // State [theta, omega, theta_prev, integral, u_prev]; the command u_k (from
+        // sample k) acts from `latency` after the sample, u_{k-1} until then.
+        let (t, j, d) = (period, inertia, latency);
+        let h = t - d;
+        let g = self;
+        // u_k as a row over the state at sample k (reference 0): integrate first, as
+        // `Pid::update` does, then P + I + D on the measurement.
+        let u = [-g.kp - g.ki * t - g.kd / t, 0.0, g.kd / t, 1.0, 0.0];
+        let mut a = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+        // theta' = theta + omega T + u_prev d (T - d/2)/J + u h^2/(2J)
+        // omega' = omega + (u_prev d + u h)/J
+        for (c, uc) in u.iter().enumerate() {
+            a[(0, c)] = uc * h * h / (2.0 * j);
+            a[(1, c)] = uc * h / j;
+            a[(4, c)] = *uc;
+        }
+        a[(0, 0)] += 1.0;
+        a[(0, 1)] += t;
+        a[(0, 4)] += d * (t - d / 2.0) / j;
+        a[(1, 1)] += 1.0;
+        a[(1, 4)] += d / j;
+        a[(2, 0)] = 1.0;
+        a[(3, 0)] = -g.ki * t;
+        a[(3, 3)] = 1.0;
+        a.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
+    }
+}
+
 /// One update's output, term by term (N m).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct PidOutput {
@@ -349,5 +421,60 @@ mod tests {
         assert!(out.torque.is_finite());
         let out = pid.update(1.0, 0.0, 0.1, 0.0, 0.0);
         assert!(out.torque.is_finite());
+    }
+}
+
+#[cfg(test)]
+mod sampled_stability {
+    use super::*;
+
+    fn gains(kp: f64, ki: f64, kd: f64) -> PidGains {
+        PidGains {
+            kp,
+            ki,
+            kd,
+            derivative_filter_hz: 0.0,
+            torque_limit: 1.0,
+            integral_limit: 0.5,
+            velocity_feedforward: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_delay_margins_match_the_closed_loop_simulation() {
+        // The default gains on set M: stable up to 0.8 ms of command latency, unstable
+        // at 0.9 ms (crates/nodes/tests/closed_loop.rs saw ringing at 0.8, oscillation at 0.9).
+        let default = gains(1.6, 15.0, 5e-3);
+        for d in [0.0, 0.3e-3, 0.8e-3] {
+            assert!(default.sampled_pole_radius(1e-5, 1e-3, d) < 1.0, "latency {d}");
+        }
+        assert!(default.sampled_pole_radius(1e-5, 1e-3, 0.9e-3) > 1.0);
+        // The model notes' continuous-time tuning: unstable from ~0.37 ms.
+        let first = gains(3.2, 30.0, 7e-3);
+        assert!(first.sampled_pole_radius(1e-5, 1e-3, 0.3e-3) < 1.0);
+        assert!(first.sampled_pole_radius(1e-5, 1e-3, 0.4e-3) > 1.0);
+    }
+
+    #[test]
+    fn gains_for_another_motor_inertia_are_refused() {
+        let default = gains(1.6, 15.0, 5e-3);
+        assert!(default.problems_on(1e-5, 1.0, 1e-3, 0.25e-3).is_empty());
+        // Set P's motor is ten times lighter: the same gains are violently unstable.
+        let problems = default.problems_on(1e-6, 0.1, 1e-3, 0.25e-3);
+        let text = format!("{problems:?}");
+        assert!(text.contains("unstable on this rig"), "{text}");
+        assert!(text.contains("exceeds the rig's motor limit"), "{text}");
+        // Scaled by the inertia ratio they behave as on set M.
+        let scaled = PidGains {
+            torque_limit: 0.1,
+            ..gains(0.16, 1.5, 5e-4)
+        };
+        assert!(scaled.problems_on(1e-6, 0.1, 1e-3, 0.25e-3).is_empty());
+        let (a, b) = (
+            scaled.sampled_pole_radius(1e-6, 1e-3, 0.25e-3),
+            default.sampled_pole_radius(1e-5, 1e-3, 0.25e-3),
+        );
+        assert!((a - b).abs() < 1e-9);
+        assert!(default.sampled_pole_radius(1e-5, 1e-3, 1e-3).is_nan());
     }
 }

@@ -32,6 +32,38 @@ pub struct RigParams {
     pub serial: SerialSettings,
     /// vsj-io's deadline and safety hold.
     pub io: IoSettings,
+    /// The controllers tuned for this rig.
+    #[serde(default)]
+    pub control: ControlSettings,
+}
+
+/// The controllers tuned for a rig: motor loop gains depend on its motor inertia and
+/// torque limit, so the rig file names them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSettings {
+    /// vsj-pid's gains file, relative to the rig file's directory (default `pid.toml`).
+    pub pid_gains: String,
+}
+
+impl Default for ControlSettings {
+    fn default() -> Self {
+        Self {
+            pid_gains: "pid.toml".to_owned(),
+        }
+    }
+}
+
+impl ControlSettings {
+    /// The gains file for the rig file `rig_file`: `pid_gains` resolved against its
+    /// directory (an absolute `pid_gains` stays as it is).
+    #[must_use]
+    pub fn pid_gains_path(&self, rig_file: &Path) -> PathBuf {
+        rig_file
+            .parent()
+            .unwrap_or_else(|| Path::new("."))
+            .join(&self.pid_gains)
+    }
 }
 
 /// vsj-io's timing and its hold law.
@@ -398,6 +430,9 @@ impl RigParams {
                 "io.hold.torque_limit_nm",
                 format!("must not exceed motor.torque_max_nm = {}", m.torque_max_nm),
             );
+        }
+        if self.control.pid_gains.trim().is_empty() {
+            c.fail("control.pid_gains", "must name a gains file (e.g. \"pid.toml\")");
         }
         if !c.ok() {
             return; // the geometric checks below assume positive values

@@ -136,11 +136,26 @@ impl SetpointTracker {
             Method::Exact => None,
             Method::Poly => Some(PolyInverter::new(exact, cfg.poly_order)?),
         };
-        let initial = JointTarget {
+        let mut initial = JointTarget {
             theta_j: cfg.initial.theta_j_deg.to_radians(),
             stiffness: cfg.initial.stiffness,
             tau_e: 0.0,
         };
+        if let Err(InversionError::Infeasible { range, .. }) = exact.invert(&initial) {
+            // Another rig file than the one the inverter file was written for: hold the
+            // nearest feasible stiffness (a little inside the range) rather than refuse.
+            let margin = 0.02 * (range.max - range.min);
+            let nearest = initial.stiffness.clamp(range.min + margin, range.max - margin);
+            tracing::warn!(
+                "initial setpoint: {:.3} N m/rad is infeasible at {:.2} deg on this rig (feasible {:.3}..{:.3} N m/rad): \
+                 holding {nearest:.3} N m/rad instead (set [initial] in the inverter file)",
+                initial.stiffness,
+                initial.theta_j.to_degrees(),
+                range.min,
+                range.max
+            );
+            initial.stiffness = nearest;
+        }
         exact.invert(&initial).map_err(InverterError::Initial)?;
         Ok(SetpointTracker {
             exact,

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use vsj_bus::controller::ControllerNode;
 use vsj_bus::{Instance, MotorReference, SensorSample};
 use vsj_control::{Pid, PidGains};
+use vsj_model::RigParams;
 use vsj_model::config::{Checker, ConfigError, load_toml};
 
 /// `config/pid.toml`: the gains of both motor loops.
@@ -29,6 +30,21 @@ impl PidConfig {
         let c: PidConfig = load_toml(file)?;
         let mut chk = Checker::default();
         for (k, why) in c.gains.problems() {
+            chk.fail(&format!("gains.{k}"), why);
+        }
+        chk.finish(file)?;
+        Ok(c)
+    }
+
+    /// Load a gains file and check it against the rig it is to run: the torque limit
+    /// within the motor's, and the sampled loop stable on this motor inertia at 1 kHz
+    /// with commands as late as vsj-io's deadline lets them be.
+    pub fn load_for(file: &Path, rig: &RigParams) -> Result<PidConfig, ConfigError> {
+        let c = PidConfig::load(file)?;
+        let mut chk = Checker::default();
+        let latency = (f64::from(rig.io.command_deadline_us) * 1e-6).min(0.9e-3);
+        let (j, tmax) = (rig.motor.inertia_kg_m2, rig.motor.torque_max_nm);
+        for (k, why) in c.gains.problems_on(j, tmax, 1e-3, latency) {
             chk.fail(&format!("gains.{k}"), why);
         }
         chk.finish(file)?;

@@ -112,12 +112,40 @@ pub struct FirmwareModel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InitialState {
-    /// Motor A twist, rad.
-    pub theta_a_rad: f64,
-    /// Motor B twist, rad.
-    pub theta_b_rad: f64,
+    /// Each motor's twist this far below the twist at which its string becomes taut at
+    /// `theta_j_deg` (strings slack), rad; used for a motor without an explicit angle,
+    /// so the simulator starts slack on any rig file.
+    #[serde(default = "default_slack_rad")]
+    pub slack_rad: f64,
+    /// Motor A twist, rad (default: from `slack_rad`).
+    #[serde(default)]
+    pub theta_a_rad: Option<f64>,
+    /// Motor B twist, rad (default: from `slack_rad`).
+    #[serde(default)]
+    pub theta_b_rad: Option<f64>,
     /// Joint angle, degrees.
     pub theta_j_deg: f64,
+}
+
+fn default_slack_rad() -> f64 {
+    4.0
+}
+
+impl InitialState {
+    /// The motor twists at power-up on `rig`, rad: the explicit ones, else `slack_rad`
+    /// below each string's taut onset `sqrt(L0^2 - p^2) / r` at the initial joint angle.
+    #[must_use]
+    pub fn motor_angles(&self, rig: &vsj_model::RigParams) -> (f64, f64) {
+        let joint = rig.joint();
+        let (pa, pb) = joint.lengths(self.theta_j_deg.to_radians());
+        let (l0, r) = (rig.strings.unloaded_length_m, rig.strings.radius_m);
+        let onset = |p: f64| (l0 * l0 - p * p).max(0.0).sqrt() / r;
+        let slack = |p: f64| (onset(p) - self.slack_rad).max(rig.motor.theta_min_rad);
+        (
+            self.theta_a_rad.unwrap_or_else(|| slack(pa)),
+            self.theta_b_rad.unwrap_or_else(|| slack(pb)),
+        )
+    }
 }
 
 /// Faults injected on purpose.
@@ -194,9 +222,10 @@ impl SimConfig {
         if self.firmware.watchdog_ms == 0 {
             c.fail("firmware.watchdog_ms", "must be > 0");
         }
+        c.non_negative("initial.slack_rad", self.initial.slack_rad);
         for (k, v) in [
-            ("initial.theta_a_rad", self.initial.theta_a_rad),
-            ("initial.theta_b_rad", self.initial.theta_b_rad),
+            ("initial.theta_a_rad", self.initial.theta_a_rad.unwrap_or(0.0)),
+            ("initial.theta_b_rad", self.initial.theta_b_rad.unwrap_or(0.0)),
             ("initial.theta_j_deg", self.initial.theta_j_deg),
         ] {
             if !v.is_finite() {
@@ -210,5 +239,47 @@ impl SimConfig {
             );
         }
         c.finish(file)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn config(file: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config")
+            .join(file)
+    }
+
+    #[test]
+    fn the_simulator_starts_slack_on_either_rig_file() {
+        let sim = SimConfig::load(&config("sim.toml")).expect("sim.toml");
+        for rig_file in ["rig.toml", "rig-dyneema.toml"] {
+            let rig = vsj_model::RigParams::load(&config(rig_file)).expect("rig");
+            let (a, b) = sim.initial.motor_angles(&rig);
+            let joint = rig.joint();
+            let theta_j = sim.initial.theta_j_deg.to_radians();
+            let state = joint.state(a, b, theta_j);
+            assert!(!state.a.taut && !state.b.taut, "{rig_file}: {state:?}");
+            // ... and only `slack_rad` from taut: 5 rad more twist makes both taut.
+            let state = joint.state(a + 5.0, b + 5.0, theta_j);
+            assert!(state.a.taut && state.b.taut, "{rig_file}: {state:?}");
+            assert!(
+                a >= rig.motor.theta_min_rad && a < rig.motor.theta_max_rad,
+                "{rig_file}: {a}"
+            );
+        }
+        // Set M: the onset is 484.1 rad at 0 deg.
+        let rig = vsj_model::RigParams::load(&config("rig.toml")).expect("rig");
+        let (a, _) = sim.initial.motor_angles(&rig);
+        assert!((a - 480.1).abs() < 0.1, "{a}");
+        // Explicit angles win.
+        let explicit = InitialState {
+            theta_a_rad: Some(300.0),
+            ..sim.initial
+        };
+        assert_eq!(explicit.motor_angles(&rig).0, 300.0);
     }
 }

@@ -66,11 +66,12 @@ impl Rig {
             stiffness_nm_per_rad: cfg.end_stops.stiffness_nm_per_rad,
             damping_nms: cfg.end_stops.damping_nms,
         };
+        let (theta_a, theta_b) = cfg.initial.motor_angles(rig);
         Rig {
             plant: rig.plant_with_stops(stops),
             state: PlantState {
-                theta_a: cfg.initial.theta_a_rad,
-                theta_b: cfg.initial.theta_b_rad,
+                theta_a,
+                theta_b,
                 theta_j: cfg.initial.theta_j_deg.to_radians(),
                 ..PlantState::default()
             },
