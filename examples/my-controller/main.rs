@@ -10,7 +10,8 @@ use std::time::Duration;
 
 use vsj_bus::controller::{ControllerError, ControllerNode, Cycle};
 
-/// Position gain, N m/rad; velocity gain, N m s/rad (half the stock PID's: a softer loop).
+/// Position gain, N m/rad; velocity gain, N m s/rad (the stock PID's kp, a little less
+/// damping, and unlike it the reference velocity fed forward).
 const KP: f64 = 1.6;
 const KD: f64 = 0.004;
 /// Torque limit, N m, and how long the take-over offset takes to fade, s.
