@@ -268,6 +268,12 @@ pub enum WaitError {
         #[source]
         source: std::io::Error,
     },
+    /// A waiter watches at most this many topics.
+    #[error("a waiter watches at most {max} topics")]
+    TooManyTopics {
+        /// The limit.
+        max: usize,
+    },
     /// The waiter watches no topic, so waiting would never wake.
     #[error("the waiter watches no topic")]
     Empty,

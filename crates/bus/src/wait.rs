@@ -43,16 +43,23 @@ pub enum WaitOutcome {
 /// (100 ms to 1 s) so shutdown stays prompt.
 ///
 /// Each watched topic gets its own listener, which takes one of the topic's
-/// [`Qos::max_listeners`](crate::Qos::max_listeners) slots.
+/// [`Qos::max_listeners`](crate::Qos::max_listeners) slots; a waiter watches at most
+/// [`Waiter::MAX_TOPICS`] topics.
 #[derive(Debug)]
 pub struct Waiter {
     // Listeners before the wait set is irrelevant for drop (no guard outlives a
     // call), but keep the wait set last anyway.
     listeners: Vec<(Topic, Listener<Svc>)>,
+    /// The listeners' descriptors, in `listeners` order (unused slots: -1, which `ppoll`
+    /// skips), so that a wait neither allocates nor asks iceoryx2 for them.
+    pollfds: [libc::pollfd; Waiter::MAX_TOPICS],
     waitset: WaitSet<Svc>,
 }
 
 impl Waiter {
+    /// Most topics one waiter watches.
+    pub const MAX_TOPICS: usize = 8;
+
     /// A waiter watching nothing yet; add topics with [`Waiter::watch`].
     ///
     /// # Errors
@@ -61,8 +68,14 @@ impl Waiter {
         let waitset = WaitSetBuilder::new()
             .create::<Svc>()
             .map_err(|e| WaitError::Create { source: src(e) })?;
+        let unused = libc::pollfd {
+            fd: -1,
+            events: libc::POLLIN,
+            revents: 0,
+        };
         Ok(Self {
             listeners: Vec::new(),
+            pollfds: [unused; Waiter::MAX_TOPICS],
             waitset,
         })
     }
@@ -70,9 +83,19 @@ impl Waiter {
     /// Also wake when `subscriber`'s topic is notified.
     ///
     /// # Errors
-    /// [`WaitError::Port`] if the topic has no free listener slot.
+    /// [`WaitError::Port`] if the topic has no free listener slot,
+    /// [`WaitError::TooManyTopics`] if this waiter already watches [`Waiter::MAX_TOPICS`].
+    #[allow(unsafe_code)]
     pub fn watch<T: Message>(&mut self, subscriber: &Subscriber<T>) -> Result<(), WaitError> {
+        let Some(slot) = self.pollfds.get_mut(self.listeners.len()) else {
+            return Err(WaitError::TooManyTopics {
+                max: Waiter::MAX_TOPICS,
+            });
+        };
         let listener = subscriber.listener()?;
+        // SAFETY: the descriptor is only polled, never closed or read through this copy;
+        // the listener owns it and lives as long as the waiter.
+        slot.fd = unsafe { listener.file_descriptor().native_handle() };
         self.listeners.push((T::TOPIC, listener));
         Ok(())
     }
@@ -226,25 +249,17 @@ impl Waiter {
     /// nanoseconds.
     #[allow(unsafe_code)]
     fn poll_listeners(&self, timeout: Duration) -> Result<Poll, WaitError> {
-        let mut fds: Vec<libc::pollfd> = self
-            .listeners
-            .iter()
-            .map(|(_, listener)| libc::pollfd {
-                // SAFETY: the descriptor is only polled, never closed or read here; the
-                // listener owns it and outlives this call.
-                fd: unsafe { listener.file_descriptor().native_handle() },
-                events: libc::POLLIN,
-                revents: 0,
-            })
-            .collect();
+        // ppoll writes only `revents`, which nobody reads: poll a copy on the stack.
+        let mut fds = self.pollfds;
         let ts = (timeout != Duration::MAX).then(|| libc::timespec {
             tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
             tv_nsec: libc::c_long::from(timeout.subsec_nanos()),
         });
         let ts_ptr = ts.as_ref().map_or(core::ptr::null(), core::ptr::from_ref);
-        let nfds = libc::nfds_t::try_from(fds.len()).unwrap_or(libc::nfds_t::MAX);
-        // SAFETY: `fds` is a valid array of `nfds` pollfd, `ts_ptr` null or a valid
-        // timespec, and a null signal mask keeps the thread's mask; all live across the call.
+        let nfds = libc::nfds_t::try_from(self.listeners.len()).unwrap_or(0);
+        // SAFETY: `fds` is a valid array of at least `nfds` pollfd, `ts_ptr` null or a
+        // valid timespec, and a null signal mask keeps the thread's mask; all live across
+        // the call.
         let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), nfds, ts_ptr, core::ptr::null()) };
         match rc {
             0 => Ok(Poll::TimedOut),
