@@ -139,32 +139,67 @@ fn a_killed_simulator_is_a_lost_port_and_vsj_io_reconnects_by_itself() {
     });
 }
 
+/// The simulator's ground truth, recorded from a subscriber of the test's own.
+struct TruthLog {
+    bus: Bus,
+    truth: vsj_bus::Subscriber<SimTruth>,
+    log: Vec<SimTruth>,
+}
+
+impl TruthLog {
+    fn new(stack: &Stack) -> TruthLog {
+        let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
+        let truth = bus.subscriber::<SimTruth>().expect("truth");
+        TruthLog {
+            bus,
+            truth,
+            log: Vec::new(),
+        }
+    }
+
+    /// Records what arrives during `d` (at least one drain, even for zero).
+    fn pump_for(&mut self, d: Duration) {
+        let t0 = Instant::now();
+        loop {
+            self.truth.drain(|t| self.log.push(t)).expect("drain");
+            if t0.elapsed() >= d {
+                return;
+            }
+            let _ = self.bus.sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn wait_until(&mut self, what: &str, ok: impl Fn(&SimTruth) -> bool) {
+        wait_for(Duration::from_secs(30), what, || {
+            self.pump_for(Duration::from_millis(20));
+            self.log.last().filter(|t| ok(t)).map(|_| ())
+        });
+    }
+}
+
+/// A stack with the motors on; `signal` goes to vsj-io. Returns the stack, the truth
+/// recorded until 400 ms after the signal, the rig time of the last cycle seen before it,
+/// and the first cycle after it with the motors off.
+fn signal_io_with_motors_on(tag: &str, signal: Signal) -> (Stack, TruthLog, u64, SimTruth) {
+    let mut stack = Stack::start(tag, &config("launch.toml"));
+    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0), ("pid", 0)], Duration::from_secs(60));
+    let mut truth = TruthLog::new(&stack);
+    truth.wait_until("motors enabled", |t| t.motors_enabled == 3);
+    truth.pump_for(Duration::ZERO);
+    let before = truth.log.last().map(|t| t.rig_time_us).expect("truth");
+    send_signal(pid_of(&s, "io"), signal).expect("signal io");
+    truth.pump_for(Duration::from_millis(400));
+    let off = *truth
+        .log
+        .iter()
+        .find(|t| t.rig_time_us > before && t.motors_enabled == 0)
+        .expect("motors switched off");
+    (stack, truth, before, off)
+}
+
 #[test]
 fn a_killed_vsj_io_lets_the_firmware_watchdog_disable_the_motors() {
-    let mut stack = Stack::start("iokill", &config("launch.toml"));
-    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0), ("pid", 0)], Duration::from_secs(60));
-    let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
-    let truth = bus.subscriber::<SimTruth>().expect("truth");
-    let mut log: Vec<SimTruth> = Vec::new();
-    wait_for(Duration::from_secs(30), "motors enabled", || {
-        truth.drain(|t| log.push(t)).ok()?;
-        let _ = bus.sleep(Duration::from_millis(20));
-        log.last().filter(|t| t.motors_enabled == 3).map(|_| ())
-    });
-    truth.drain(|t| log.push(t)).expect("drain");
-    let io = pid_of(&s, "io");
-    send_signal(io, Signal::Kill).expect("kill -9 io");
-    let killed_after = log.last().map(|t| t.rig_time_us).expect("truth");
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(400) {
-        truth.drain(|t| log.push(t)).expect("drain");
-        let _ = bus.sleep(Duration::from_millis(10));
-    }
-    // The last cycle with the motors on after the kill, and the first with them off.
-    let off = log
-        .iter()
-        .find(|t| t.rig_time_us > killed_after && t.motors_enabled == 0)
-        .expect("motors switched off");
+    let (mut stack, mut truth, killed_after, off) = signal_io_with_motors_on("iokill", Signal::Kill);
     assert_ne!(
         off.watchdog_tripped, 0,
         "the watchdog, not a command, switched them off"
@@ -179,40 +214,15 @@ fn a_killed_vsj_io_lets_the_firmware_watchdog_disable_the_motors() {
     eprintln!("motors off {off_after_ms:.1} ms (rig time) after the last cycle seen before kill -9 of vsj-io");
     // vsj-io is restarted and re-arms the rig with the handshake; the motors come back.
     stack.wait_running(&[("io", 1)], Duration::from_secs(60));
-    wait_for(Duration::from_secs(30), "motors re-enabled after the handshake", || {
-        truth.drain(|t| log.push(t)).ok()?;
-        let _ = bus.sleep(Duration::from_millis(20));
-        log.last()
-            .filter(|t| t.motors_enabled == 3 && t.watchdog_tripped == 0)
-            .map(|_| ())
+    truth.wait_until("motors re-enabled after the handshake", |t| {
+        t.motors_enabled == 3 && t.watchdog_tripped == 0
     });
 }
 
 #[test]
 fn a_stopped_vsj_io_disables_the_motors_itself_before_it_exits() {
-    let mut stack = Stack::start("iostop", &config("launch.toml"));
-    let s = stack.wait_running(&[("rig-sim", 0), ("io", 0), ("pid", 0)], Duration::from_secs(60));
-    let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
-    let truth = bus.subscriber::<SimTruth>().expect("truth");
-    let mut log: Vec<SimTruth> = Vec::new();
-    wait_for(Duration::from_secs(30), "motors enabled", || {
-        truth.drain(|t| log.push(t)).ok()?;
-        let _ = bus.sleep(Duration::from_millis(20));
-        log.last().filter(|t| t.motors_enabled == 3).map(|_| ())
-    });
-    truth.drain(|t| log.push(t)).expect("drain");
-    let stopped_after = log.last().map(|t| t.rig_time_us).expect("truth");
     // SIGTERM, as `vsj up` sends on Ctrl-C: vsj-io holds, sends disable commands, exits.
-    send_signal(pid_of(&s, "io"), Signal::Term).expect("SIGTERM io");
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(400) {
-        truth.drain(|t| log.push(t)).expect("drain");
-        let _ = bus.sleep(Duration::from_millis(10));
-    }
-    let off = log
-        .iter()
-        .find(|t| t.rig_time_us > stopped_after && t.motors_enabled == 0)
-        .expect("motors switched off");
+    let (_stack, _truth, stopped_after, off) = signal_io_with_motors_on("iostop", Signal::Term);
     assert_eq!(
         off.watchdog_tripped, 0,
         "vsj-io's disable command, not the watchdog, switched them off"
