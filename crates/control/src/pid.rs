@@ -105,6 +105,12 @@ impl PidGains {
         out
     }
 
+    /// The part of the reference velocity (rad/s) the derivative term feeds forward, rad/s
+    /// (0 for a non-finite one).
+    fn fed_forward_velocity(&self, reference_velocity: f64) -> f64 {
+        self.velocity_feedforward * finite_or_zero(reference_velocity)
+    }
+
     /// The largest pole radius |z| of one motor loop closed around a free inertia
     /// `inertia` (kg m^2), sampled every `period` (s), each command applied `latency` (s,
     /// less than `period`) after its sample and held (the linear loop, without torque
@@ -214,7 +220,7 @@ impl Pid {
         self.last_measurement = Some(measurement);
         self.velocity = velocity;
         let g = &self.gains;
-        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
+        let ref_velocity = g.fed_forward_velocity(reference_velocity);
         let rest = g.kp * (reference - measurement) + g.kd * (ref_velocity - velocity) + feed_forward;
         self.integral = (applied_torque - rest).clamp(-g.integral_limit, g.integral_limit);
     }
@@ -238,7 +244,7 @@ impl Pid {
             return;
         }
         self.measure_velocity(measurement, dt);
-        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
+        let ref_velocity = g.fed_forward_velocity(reference_velocity);
         let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let rest = g.kp * error + g.kd * (ref_velocity - self.velocity) + ff;
@@ -291,7 +297,7 @@ impl Pid {
             };
         }
         self.measure_velocity(measurement, dt);
-        let ref_velocity = g.velocity_feedforward * finite_or_zero(reference_velocity);
+        let ref_velocity = g.fed_forward_velocity(reference_velocity);
         let ff = finite_or_zero(feed_forward);
         let error = reference - measurement;
         let p = g.kp * error;
