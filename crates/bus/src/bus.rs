@@ -104,10 +104,17 @@ impl Bus {
     /// Opens the bus of `instance` for a process called `node_name` (shown by
     /// [`list_nodes`](crate::list_nodes); need not be unique).
     ///
+    /// Also reads the slow-wake fault injection ([`SLOW_WAKE_ENV`](crate::SLOW_WAKE_ENV)).
+    ///
     /// # Errors
-    /// [`OpenError`] if the name is invalid or iceoryx2 cannot create the node.
+    /// [`OpenError`] if the name is invalid, `VSJ_SLOW_WAKE_US` is malformed, or
+    /// iceoryx2 cannot create the node.
     pub fn open(instance: &Instance, node_name: &str) -> Result<Bus, OpenError> {
         let config = config_for(instance)?;
+        crate::wait::slow_wake::init_slow_wake().map_err(|e| OpenError::Config {
+            instance: instance.clone(),
+            what: e.to_string(),
+        })?;
         let name = NodeName::new(node_name).map_err(|e| OpenError::InvalidNodeName {
             instance: instance.clone(),
             name: node_name.to_owned(),
@@ -226,38 +233,30 @@ impl Bus {
     /// another signal arrived) and [`WaitOutcome::Interrupted`] on SIGINT/SIGTERM or
     /// [`request_shutdown`].
     pub fn sleep(&self, duration: Duration) -> WaitOutcome {
-        if shutdown_requested() {
+        use crate::wait::sys;
+        if sys::poll_signals() {
             return WaitOutcome::Interrupted;
         }
-        match self.node.wait(duration) {
-            Ok(()) => WaitOutcome::Timeout,
-            Err(NodeWaitFailure::TerminationRequest) => {
-                request_shutdown();
-                WaitOutcome::Interrupted
-            }
-            // Some signal cut the sleep short; find out whether it was SIGINT/SIGTERM.
-            Err(NodeWaitFailure::Interrupt) => {
-                if self.shutdown_requested() {
-                    WaitOutcome::Interrupted
-                } else {
-                    WaitOutcome::Timeout
-                }
+        let deadline =
+            crate::time::monotonic_ns().saturating_add(u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX));
+        match sys::block(&mut [], Some(deadline)) {
+            // A signal cut the sleep short: SIGINT/SIGTERM end it, others only shorten it.
+            Ok(sys::Woke::Signal) if sys::poll_signals() => WaitOutcome::Interrupted,
+            Ok(_) => WaitOutcome::Timeout,
+            // ppoll with no descriptors fails only for a bad timeout: sleep plainly.
+            Err(_) => {
+                std::thread::sleep(duration);
+                WaitOutcome::Timeout
             }
         }
     }
 
     /// Whether SIGINT or SIGTERM has arrived (or [`request_shutdown`] was called).
-    /// Cheap (one `nanosleep(0)`); call it once per cycle in loops that block on
-    /// something other than the bus.
+    /// Cheap (an atomic read of iceoryx2's signal latch, no system call); call it once
+    /// per cycle in loops that block on something other than the bus.
     #[must_use]
     pub fn shutdown_requested(&self) -> bool {
-        if shutdown_requested() {
-            return true;
-        }
-        if let Err(NodeWaitFailure::TerminationRequest) = self.node.wait(Duration::ZERO) {
-            request_shutdown();
-        }
-        shutdown_requested()
+        crate::wait::sys::poll_signals()
     }
 
     /// Removes the resources of dead processes of this instance; returns how many

@@ -30,12 +30,20 @@ use crate::rpc::ActivateClient;
 use crate::time::monotonic_ns;
 use crate::topic::Instance;
 use crate::types::{ActivateRequest, Health, MotorReference, SensorSample, TorqueCommand};
-use crate::wait::{WaitOutcome, Waiter};
+use crate::wait::{Arrival, CycleWaiter, WaitConfigError, WaitPolicy, WaitSource, Waited, Waiter};
 
 /// Environment variable with the controller id the launcher assigned (decimal).
 pub const CONTROLLER_ID_ENV: &str = "VSJ_CONTROLLER_ID";
 /// Environment variable that, when `1` (or `true`), starts the controller in standby.
 pub const STANDBY_ENV: &str = "VSJ_STANDBY";
+/// Environment variable with the `SCHED_FIFO` priority (1..=99) a controller takes while
+/// its loop runs; set by the launcher from the launch file's `realtime_priority`.
+///
+/// A controller shares vsj-io's core and priority, so whatever it does at that priority
+/// outside its loop (starting up, opening its ports, shutting down) would keep vsj-io
+/// from the rig. So the launcher starts controllers time-shared and [`ControllerNode`]
+/// takes the priority once its ports are open, and gives it up when its loop ends.
+pub const REALTIME_PRIORITY_ENV: &str = "VSJ_REALTIME_PRIORITY";
 
 /// Why a controller node stopped.
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +72,12 @@ pub enum ControllerError {
     /// `VSJ_CONTROLLER_ID` is not a non-zero integer.
     #[error("{CONTROLLER_ID_ENV}={0:?} is not a non-zero integer")]
     BadId(String),
+    /// `VSJ_WAIT` or `VSJ_SPIN_LIMIT_US` is malformed.
+    #[error(transparent)]
+    WaitConfig(#[from] WaitConfigError),
+    /// `VSJ_REALTIME_PRIORITY` is not a priority.
+    #[error("{REALTIME_PRIORITY_ENV}={0:?} is not a priority within 1..=99")]
+    BadPriority(String),
 }
 
 /// One control cycle as the controller sees it.
@@ -81,6 +95,36 @@ pub struct Cycle {
     pub dt: f64,
 }
 
+/// The period assumed until the samples' rig clock tells the real one.
+const NOMINAL_PERIOD: Duration = Duration::from_millis(1);
+
+/// A jump in `seq` larger than this is a restart, not lost samples.
+const MAX_SLOT_GAP: u64 = 1_000;
+
+/// The newest sensor sample, woken by its waiter.
+struct Samples<'a> {
+    sensors: &'a Subscriber<SensorSample>,
+    waiter: &'a mut Waiter,
+}
+
+impl WaitSource for Samples<'_> {
+    type Item = SensorSample;
+    type Error = ControllerError;
+
+    fn take(&mut self) -> Result<Option<SensorSample>, ControllerError> {
+        // Older queued samples are past their deadline: only the newest is answered.
+        Ok(self.sensors.latest()?)
+    }
+
+    fn fds(&mut self) -> &mut [libc::pollfd] {
+        self.waiter.fds_mut()
+    }
+
+    fn clear(&mut self) -> Result<(), ControllerError> {
+        Ok(self.waiter.clear()?)
+    }
+}
+
 /// A controller's connection to the stack.
 #[derive(Debug)]
 pub struct ControllerNode {
@@ -91,6 +135,7 @@ pub struct ControllerNode {
     has_been_active: bool,
     answered: u64,
     last_rig_us: Option<u64>,
+    last_seq: Option<u64>,
     reference: Option<MotorReference>,
     health: Health,
     last_health_ns: u64,
@@ -99,9 +144,19 @@ pub struct ControllerNode {
     torque: Publisher<TorqueCommand>,
     health_pub: Publisher<Health>,
     waiter: Waiter,
+    cycle_wait: CycleWaiter,
+    /// Whether this process took a real-time priority for its loop (given up on stop).
+    realtime: bool,
     client: ActivateClient,
     // Dropped last.
     bus: Bus,
+}
+
+impl Drop for ControllerNode {
+    fn drop(&mut self) {
+        // Before the ports are torn down (iceoryx2 removes files and mappings).
+        self.give_up_realtime_priority();
+    }
 }
 
 /// A fresh controller id: the pid in the high bits, the start time in the low bits.
@@ -112,8 +167,20 @@ pub fn fresh_controller_id() -> u64 {
 
 impl ControllerNode {
     /// A controller named `name` in `instance` with controller `id` (non-zero). In
-    /// `standby` it never asks to be activated itself.
+    /// `standby` it never asks to be activated itself. It waits for samples by the
+    /// policy in the environment (`VSJ_WAIT`, default `hybrid`: see [`WaitPolicy`]).
     pub fn open(instance: &Instance, name: &str, id: u64, standby: bool) -> Result<ControllerNode, ControllerError> {
+        ControllerNode::open_with(instance, name, id, standby, WaitPolicy::from_env()?)
+    }
+
+    /// [`ControllerNode::open`] with an explicit wait policy.
+    pub fn open_with(
+        instance: &Instance,
+        name: &str,
+        id: u64,
+        standby: bool,
+        policy: WaitPolicy,
+    ) -> Result<ControllerNode, ControllerError> {
         let bus = Bus::open(instance, name)?;
         let sensors = bus.subscriber::<SensorSample>()?;
         let references = bus.subscriber::<MotorReference>()?;
@@ -133,6 +200,7 @@ impl ControllerNode {
             has_been_active: false,
             answered: 0,
             last_rig_us: None,
+            last_seq: None,
             reference: None,
             health,
             last_health_ns: 0,
@@ -141,17 +209,21 @@ impl ControllerNode {
             torque,
             health_pub,
             waiter,
+            cycle_wait: CycleWaiter::new(policy, NOMINAL_PERIOD),
+            realtime: false,
             client,
             bus,
         };
+        node.take_realtime_priority()?;
         node.publish_health();
         tracing::info!(
-            "{name}: controller id {id}, {}",
+            "{name}: controller id {id}, {}, waits for samples by {}",
             if standby {
                 "standby until activated"
             } else {
                 "will ask to be active"
-            }
+            },
+            policy.mode
         );
         Ok(node)
     }
@@ -186,6 +258,7 @@ impl ControllerNode {
     }
 
     fn publish_health(&mut self) {
+        self.health.wait = self.cycle_wait.report();
         self.health.stamp_ns = monotonic_ns();
         self.last_health_ns = self.health.stamp_ns;
         if let Err(e) = self.health_pub.publish(self.health) {
@@ -193,28 +266,78 @@ impl ControllerNode {
         }
     }
 
+    /// Takes the priority of [`REALTIME_PRIORITY_ENV`], if set, now that the ports are
+    /// open.
+    fn take_realtime_priority(&mut self) -> Result<(), ControllerError> {
+        let Ok(v) = std::env::var(REALTIME_PRIORITY_ENV) else {
+            return Ok(());
+        };
+        let priority = v
+            .trim()
+            .parse::<u8>()
+            .ok()
+            .filter(|p| (1..=99).contains(p))
+            .ok_or_else(|| ControllerError::BadPriority(v.clone()))?;
+        match vsj_rt::set_fifo(0, priority) {
+            Ok(()) => self.realtime = true,
+            Err(e) => tracing::warn!(
+                "{}: real-time priority {priority} (SCHED_FIFO) refused ({e}): it needs root, CAP_SYS_NICE or \
+                 an rtprio limit; it runs time-shared and may miss deadlines under load",
+                self.name
+            ),
+        }
+        Ok(())
+    }
+
+    /// Gives the real-time priority up (the loop is over: what follows must not keep
+    /// vsj-io from its core).
+    fn give_up_realtime_priority(&mut self) {
+        if std::mem::take(&mut self.realtime)
+            && let Err(e) = vsj_rt::set_time_sharing(0)
+        {
+            tracing::warn!("{}: cannot give up the real-time priority: {e}", self.name);
+        }
+    }
+
+    /// The waiting counters (how samples were caught, time spent polling).
+    #[must_use]
+    pub fn wait_stats(&self) -> crate::wait::WaitStats {
+        self.cycle_wait.stats()
+    }
+
     /// Wait for the next sensor sample (at most `timeout` at a time; the wait repeats
     /// while nothing arrives). `None` when the process is asked to stop (SIGINT/SIGTERM).
     pub fn next(&mut self, timeout: Duration) -> Result<Option<Cycle>, ControllerError> {
         loop {
-            match self.waiter.wait(timeout)? {
-                WaitOutcome::Interrupted => {
+            let mut source = Samples {
+                sensors: &self.sensors,
+                waiter: &mut self.waiter,
+            };
+            let (s, arrival) = match self.cycle_wait.wait(&mut source, timeout)? {
+                Waited::Interrupted => {
+                    self.give_up_realtime_priority();
                     self.health.state = Health::STOPPING;
                     self.publish_health();
+                    tracing::info!(
+                        "{}: sample waits ({}): {}",
+                        self.name,
+                        self.cycle_wait.policy().mode,
+                        self.cycle_wait.stats()
+                    );
                     return Ok(None);
                 }
-                WaitOutcome::Timeout => {
+                Waited::Timeout => {
                     if monotonic_ns().saturating_sub(self.last_health_ns) > 100_000_000 {
                         self.publish_health();
                     }
                     continue;
                 }
-                WaitOutcome::Notified => {}
-            }
+                Waited::Item(s, arrival) => (s, arrival),
+            };
+            self.note_arrival(&s, arrival);
             if let Some(r) = self.references.latest()? {
                 self.reference = Some(r);
             }
-            let Some(s) = self.sensors.latest()? else { continue };
             let dt = self
                 .last_rig_us
                 .map_or(1e-3, |t| s.rig_time_us.saturating_sub(t) as f64 * 1e-6);
@@ -229,6 +352,32 @@ impl ControllerNode {
         }
     }
 
+    /// Tells the waiter when the sample came and how many rig periods after the last,
+    /// and the period on the rig's own clock.
+    fn note_arrival(&mut self, s: &SensorSample, arrival: Arrival) {
+        let slots = match self.last_seq {
+            Some(last) if s.seq > last && s.seq - last < MAX_SLOT_GAP => s.seq - last,
+            Some(last) if s.seq == last => 0,
+            // The first sample, or vsj-io (or the rig) restarted: start the cadence anew.
+            _ => {
+                self.cycle_wait.reset();
+                1
+            }
+        };
+        if let (Some(last_seq), Some(last_us)) = (self.last_seq, self.last_rig_us)
+            && slots > 0
+            && s.rig_time_us > last_us
+            && s.seq > last_seq
+        {
+            let per_slot_us = (s.rig_time_us - last_us) / slots;
+            if (1..=100_000).contains(&per_slot_us) {
+                self.cycle_wait.set_period(Duration::from_micros(per_slot_us));
+            }
+        }
+        self.cycle_wait.arrived(arrival, slots);
+        self.last_seq = Some(s.seq);
+    }
+
     /// Answer `cycle` with motor torques (N m).
     pub fn send(&mut self, cycle: &Cycle, torque_a: f64, torque_b: f64) -> Result<(), ControllerError> {
         let cmd = TorqueCommand {
@@ -239,6 +388,9 @@ impl ControllerNode {
             sent_ns: monotonic_ns(),
         };
         self.torque.publish_and_notify(cmd)?;
+        // Hand the core back to vsj-io if it shares it (same priority): it sends the
+        // command before this process does its bookkeeping or goes back to sleep.
+        std::thread::yield_now();
         self.answered += 1;
         let state = if cycle.active { Health::ACTIVE } else { Health::STANDBY };
         self.health.cycles += 1;

@@ -226,32 +226,10 @@ pub enum ReceiveError {
     },
 }
 
-/// Setting up or running a [`Waiter`](crate::Waiter) failed.
+/// Setting up or running a [`Waiter`](crate::Waiter) or a wait of a
+/// [`CycleWaiter`](crate::CycleWaiter) failed.
 #[derive(Debug, thiserror::Error)]
 pub enum WaitError {
-    /// The wait set (epoll) could not be created.
-    #[error("cannot create a wait set")]
-    Create {
-        /// The iceoryx2 error.
-        #[source]
-        source: Source,
-    },
-    /// A listener could not be attached to the wait set.
-    #[error("cannot attach the listener of topic {topic} to a wait set")]
-    Attach {
-        /// The topic.
-        topic: Topic,
-        /// The iceoryx2 error.
-        #[source]
-        source: Source,
-    },
-    /// The wait itself failed (not a timeout and not a signal).
-    #[error("waiting failed")]
-    Wait {
-        /// The iceoryx2 error.
-        #[source]
-        source: Source,
-    },
     /// Pending notifications could not be read from a listener.
     #[error("cannot read the notifications of topic {topic}")]
     Listener {

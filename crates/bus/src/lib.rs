@@ -77,7 +77,7 @@ mod rpc;
 mod time;
 mod topic;
 mod types;
-mod wait;
+pub mod wait;
 
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
 pub use any::{AnySample, AnySubscriber};
@@ -95,6 +95,10 @@ pub use topic::{
 pub use types::{
     ActivateRequest, ActivateResponse, CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MAX_PROCESSES,
     MotorReference, PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SWAP_TEXT_LEN, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
+    SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand, WaitReport,
 };
-pub use wait::{WaitOutcome, Waiter};
+pub use wait::slow_wake::{SLOW_WAKE_ENV, slow_wake};
+pub use wait::{
+    Arrival, Caught, CycleWaiter, Pacer, SPIN_LIMIT_ENV, WAIT_ENV, WaitConfigError, WaitMode, WaitOutcome, WaitPolicy,
+    WaitSource, WaitStats, Waited, Waiter,
+};

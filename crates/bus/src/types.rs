@@ -303,12 +303,16 @@ impl IoStatus {
 /// [`Topic::SimTruth`](crate::Topic::SimTruth). Never used for control.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::SimTruthV1")]
+#[type_name("vsj::SimTruthV2")]
 pub struct SimTruth {
     /// Frame sequence number of the sensor frame sent for this state.
     pub seq: u64,
     /// Simulated rig clock, µs.
     pub rig_time_us: u64,
+    /// `CLOCK_MONOTONIC` when the frame had been written to the pty, ns (0: not sent,
+    /// no host). With vsj-io's [`CycleTiming::rx_ns`] of the same seq it gives the
+    /// line's delivery time.
+    pub sent_ns: u64,
     /// True joint angle, rad.
     pub theta_j: f64,
     /// True joint angular velocity, rad/s.
@@ -351,7 +355,7 @@ impl SimTruth {
 /// [`Topic::Health`](crate::Topic::Health).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::HealthV1")]
+#[type_name("vsj::HealthV2")]
 pub struct Health {
     /// Process name, UTF-8, NUL-padded; use [`Health::name_str`] / [`Health::set_name`].
     pub name: [u8; 32],
@@ -369,6 +373,59 @@ pub struct Health {
     pub stamp_ns: u64,
     /// The controller id if this process is a controller, else 0.
     pub controller_id: u64,
+    /// How the process waits for its cycle (its main wait), if it has one.
+    pub wait: WaitReport,
+}
+
+/// A process's main wait as [`Health`] reports it: its mode, and counters since start
+/// (a [`WaitStats`](crate::WaitStats) with the current lead and jitter window).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+pub struct WaitReport {
+    /// [`WaitReport::NONE`] (no cycle wait), [`WaitReport::EVENT`], [`WaitReport::SPIN`]
+    /// or [`WaitReport::HYBRID`].
+    pub mode: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 7],
+    /// Items waited for (frames, samples, frame times).
+    pub items: u64,
+    /// Of those, caught by polling: no wake-up on the loop's path.
+    pub caught_polling: u64,
+    /// Waits that polled to their bound without an item, then slept.
+    pub fallbacks: u64,
+    /// Time spent polling, ns.
+    pub spin_ns: u64,
+    /// Timed sleeps, and the sum of their lateness, ns.
+    pub timed_sleeps: u64,
+    /// Sum of the timed sleeps' lateness, ns.
+    pub lateness_ns: u64,
+    /// How far before an arrival `hybrid` starts polling now, ns.
+    pub lead_ns: u32,
+    /// How long after the due time `hybrid` polls now, ns.
+    pub jitter_ns: u32,
+}
+
+impl WaitReport {
+    /// `mode`: the process has no cycle wait.
+    pub const NONE: u8 = 0;
+    /// `mode`: event.
+    pub const EVENT: u8 = 1;
+    /// `mode`: spin.
+    pub const SPIN: u8 = 2;
+    /// `mode`: hybrid.
+    pub const HYBRID: u8 = 3;
+
+    /// The mode's name (`-` for none).
+    #[must_use]
+    pub fn mode_name(mode: u8) -> &'static str {
+        match mode {
+            Self::EVENT => "event",
+            Self::SPIN => "spin",
+            Self::HYBRID => "hybrid",
+            _ => "-",
+        }
+    }
 }
 
 impl Health {
@@ -756,12 +813,18 @@ mod name_bytes {
 /// command frame left. For `vsj bench loop` and the dashboard.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::CycleTimingV1")]
+#[type_name("vsj::CycleTimingV2")]
 pub struct CycleTiming {
     /// The cycle (the SensorSample seq).
     pub seq: u64,
     /// When vsj-io had read the sensor frame, ns.
     pub rx_ns: u64,
+    /// When vsj-io had published the sample, ns.
+    pub published_ns: u64,
+    /// When vsj-io had the controller's command, ns (0: none in time, held).
+    pub command_ns: u64,
+    /// When the command frame was encoded, just before it was written, ns.
+    pub encoded_ns: u64,
     /// When vsj-io had written the command frame, ns.
     pub tx_ns: u64,
     /// 1 if the active controller's command for this cycle missed the deadline.
@@ -997,15 +1060,16 @@ const _: () = {
     assert!(size_of::<TorqueCommand>() == 40);
     assert!(size_of::<MotorReference>() == 72);
     assert!(size_of::<ExternalTorque>() == 16);
-    assert!(size_of::<CycleTiming>() == 32);
+    assert!(size_of::<CycleTiming>() == 56);
     assert!(size_of::<SwapRequest>() == 568);
     assert!(size_of::<SwapStatus>() == 240);
     assert!(size_of::<JointSetpoint>() == 40);
     assert!(size_of::<SetpointStatus>() == 56);
     assert!(size_of::<StiffnessEstimate>() == 56);
     assert!(size_of::<IoStatus>() == 96);
-    assert!(size_of::<SimTruth>() == 112);
-    assert!(size_of::<Health>() == 64);
+    assert!(size_of::<SimTruth>() == 120);
+    assert!(size_of::<Health>() == 128);
+    assert!(size_of::<WaitReport>() == 64);
     assert!(size_of::<ActivateRequest>() == 16);
     assert!(size_of::<ActivateResponse>() == 24);
     assert!(size_of::<ProcessEntry>() == 56);

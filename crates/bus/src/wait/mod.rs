@@ -1,16 +1,33 @@
-//! Sleeping until a sample arrives: a [`WaitSet`] over the topics' event listeners.
+//! Waiting on the bus.
+//!
+//! - [`Waiter`]: sleep until a publisher on a watched topic notifies (`event`).
+//! - [`CycleWaiter`]: wait for what arrives once per cycle by a [`WaitPolicy`]
+//!   (`event`, `spin` or `hybrid`); [`Pacer`]: sleep until a time by one.
+//! - [`slow_wake`](mod@slow_wake): fault injection that makes every blocking wait
+//!   return late, as on a host that is slow to wake a process.
+//!
+//! Every blocking wait goes through one `ppoll` ([`sys`]), so the knob applies to all.
 
 use core::ops::ControlFlow;
 use core::time::Duration;
-use std::time::Instant;
 
 use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
 
-use crate::bus::{Subscriber, Svc, request_shutdown, shutdown_requested};
+use crate::bus::{Subscriber, Svc, shutdown_requested};
 use crate::error::{WaitError, src};
+use crate::time::monotonic_ns;
 use crate::topic::{Message, Topic};
+
+pub mod cadence;
+mod cycle;
+mod policy;
+pub mod slow_wake;
+pub(crate) mod sys;
+
+pub use cycle::{Arrival, Caught, CycleWaiter, Pacer, WaitSource, WaitStats, Waited};
+pub use policy::{ParseWaitModeError, SPIN_LIMIT_ENV, WAIT_ENV, WaitConfigError, WaitMode, WaitPolicy};
+pub use sys::{SystemClock, WaitClock, Woke, pollfd};
 
 /// Why a wait returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -47,13 +64,10 @@ pub enum WaitOutcome {
 /// [`Waiter::MAX_TOPICS`] topics.
 #[derive(Debug)]
 pub struct Waiter {
-    // Listeners before the wait set is irrelevant for drop (no guard outlives a
-    // call), but keep the wait set last anyway.
     listeners: Vec<(Topic, Listener<Svc>)>,
-    /// The listeners' descriptors, in `listeners` order (unused slots: -1, which `ppoll`
-    /// skips), so that a wait neither allocates nor asks iceoryx2 for them.
+    /// The listeners' descriptors, in `listeners` order, so that a wait neither
+    /// allocates nor asks iceoryx2 for them.
     pollfds: [libc::pollfd; Waiter::MAX_TOPICS],
-    waitset: WaitSet<Svc>,
 }
 
 impl Waiter {
@@ -63,20 +77,11 @@ impl Waiter {
     /// A waiter watching nothing yet; add topics with [`Waiter::watch`].
     ///
     /// # Errors
-    /// [`WaitError::Create`] if the wait set (epoll) cannot be created.
+    /// None today; the `Result` is kept for waiters that need system resources.
     pub fn new() -> Result<Self, WaitError> {
-        let waitset = WaitSetBuilder::new()
-            .create::<Svc>()
-            .map_err(|e| WaitError::Create { source: src(e) })?;
-        let unused = libc::pollfd {
-            fd: -1,
-            events: libc::POLLIN,
-            revents: 0,
-        };
         Ok(Self {
             listeners: Vec::new(),
-            pollfds: [unused; Waiter::MAX_TOPICS],
-            waitset,
+            pollfds: [sys::pollfd(-1); Waiter::MAX_TOPICS],
         })
     }
 
@@ -106,21 +111,69 @@ impl Waiter {
         self.listeners.iter().map(|(t, _)| *t).collect()
     }
 
-    /// Waits at most `timeout` (`Duration::MAX`: forever) for a notification.
-    ///
-    /// Attaches the listeners to the wait set for this one call (two `epoll_ctl` per
-    /// listener, about a microsecond each); [`Waiter::run`] attaches once for a whole
-    /// loop.
+    /// The watched listeners' descriptors, for a [`WaitSource`] built on this waiter.
+    pub fn fds_mut(&mut self) -> &mut [libc::pollfd] {
+        let n = self.listeners.len();
+        self.pollfds.get_mut(..n).unwrap_or_default()
+    }
+
+    /// Consumes every pending notification without blocking; call before sleeping on
+    /// [`Waiter::fds_mut`], then look for data once more.
     ///
     /// # Errors
-    /// [`WaitError::Empty`] if nothing is watched, [`WaitError`] if epoll or a
+    /// [`WaitError::Listener`] if a listener cannot be read.
+    pub fn clear(&self) -> Result<(), WaitError> {
+        for (topic, listener) in &self.listeners {
+            listener.try_wait(|_| {}).map_err(|e| WaitError::Listener {
+                topic: *topic,
+                source: src(e),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Waits at most `timeout` (`Duration::MAX`: forever) for a notification.
+    ///
+    /// # Errors
+    /// [`WaitError::Empty`] if nothing is watched, [`WaitError`] if polling or a
     /// listener fails.
     pub fn wait(&self, timeout: Duration) -> Result<WaitOutcome, WaitError> {
-        if shutdown_requested() {
-            return Ok(WaitOutcome::Interrupted);
+        if self.listeners.is_empty() {
+            return Err(WaitError::Empty);
         }
-        let guards = self.attach()?;
-        self.wait_attached(&guards, timeout)
+        let deadline = (timeout != Duration::MAX)
+            .then(|| monotonic_ns().saturating_add(u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX)));
+        loop {
+            if sys::poll_signals() {
+                return Ok(WaitOutcome::Interrupted);
+            }
+            // ppoll writes `revents`: poll a copy on the stack.
+            let mut fds = self.pollfds;
+            let n = self.listeners.len();
+            let woke = sys::block(fds.get_mut(..n).unwrap_or_default(), deadline)?;
+            let mut notified = false;
+            for ((topic, listener), fd) in self.listeners.iter().zip(&fds) {
+                if sys::readable(fd) {
+                    notified = true;
+                    // Consume the notifications now, before the caller drains the
+                    // subscriber (see the type's doc).
+                    listener.try_wait(|_| {}).map_err(|e| WaitError::Listener {
+                        topic: *topic,
+                        source: src(e),
+                    })?;
+                }
+            }
+            if notified {
+                return Ok(WaitOutcome::Notified);
+            }
+            if sys::poll_signals() {
+                return Ok(WaitOutcome::Interrupted);
+            }
+            // Timed out, or woken by a signal that was not SIGINT/SIGTERM.
+            if woke == sys::Woke::TimedOut || deadline.is_some_and(|d| monotonic_ns() >= d) {
+                return Ok(WaitOutcome::Timeout);
+            }
+        }
     }
 
     /// Runs an event loop: waits (at most `timeout` each time) and calls `f` with each
@@ -153,133 +206,27 @@ impl Waiter {
     where
         F: FnMut(WaitOutcome) -> ControlFlow<()>,
     {
-        let guards = self.attach()?;
         loop {
             let outcome = if shutdown_requested() {
                 WaitOutcome::Interrupted
             } else {
-                self.wait_attached(&guards, timeout)?
+                self.wait(timeout)?
             };
             if f(outcome).is_break() || outcome == WaitOutcome::Interrupted {
                 return Ok(());
             }
         }
     }
-
-    fn attach(&self) -> Result<Vec<WaitSetGuard<'_, '_, Svc>>, WaitError> {
-        if self.listeners.is_empty() {
-            return Err(WaitError::Empty);
-        }
-        self.listeners
-            .iter()
-            .map(|(topic, listener)| {
-                self.waitset
-                    .attach_notification(listener)
-                    .map_err(|e| WaitError::Attach {
-                        topic: *topic,
-                        source: src(e),
-                    })
-            })
-            .collect()
-    }
-
-    fn wait_attached(&self, guards: &[WaitSetGuard<'_, '_, Svc>], timeout: Duration) -> Result<WaitOutcome, WaitError> {
-        let deadline = Instant::now().checked_add(timeout);
-        loop {
-            if shutdown_requested() {
-                return Ok(WaitOutcome::Interrupted);
-            }
-            let remaining = match deadline {
-                Some(d) => d.saturating_duration_since(Instant::now()),
-                None => Duration::MAX,
-            };
-            // iceoryx2's wait set sleeps in epoll, whose timeout is whole milliseconds
-            // (rounded up): a 250 us deadline would become 1 ms. So sleep here, to the
-            // nanosecond, and let the wait set only collect what is already pending.
-            let readable = self.poll_listeners(remaining)?;
-            let mut notified = false;
-            let mut listener_error = None;
-            let result = self.waitset.wait_and_process_once_with_timeout(
-                |id| {
-                    for (guard, (topic, listener)) in guards.iter().zip(&self.listeners) {
-                        if id.has_event_from(guard) {
-                            notified = true;
-                            // Consume the notifications now, before the caller drains
-                            // the subscriber (see the type's doc).
-                            if let Err(e) = listener.try_wait(|_| {}) {
-                                listener_error = Some(WaitError::Listener {
-                                    topic: *topic,
-                                    source: src(e),
-                                });
-                            }
-                        }
-                    }
-                    CallbackProgression::Continue
-                },
-                Duration::ZERO,
-            );
-            if let Some(e) = listener_error {
-                return Err(e);
-            }
-            match result {
-                Err(e) => return Err(WaitError::Wait { source: src(e) }),
-                Ok(WaitSetRunResult::TerminationRequest) => {
-                    request_shutdown();
-                    return Ok(WaitOutcome::Interrupted);
-                }
-                // epoll was interrupted by some signal. If it was SIGINT/SIGTERM the
-                // next call reports TerminationRequest at once (it checks first);
-                // otherwise (SIGCONT, SIGUSR1, ...) it simply goes on waiting.
-                Ok(WaitSetRunResult::Interrupt) => continue,
-                Ok(WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled) => {
-                    if notified {
-                        return Ok(WaitOutcome::Notified);
-                    }
-                }
-            }
-            // Timed out, or woken by a signal or a descriptor with nothing of ours.
-            if readable == Poll::TimedOut || deadline.is_some_and(|d| Instant::now() >= d) {
-                return Ok(WaitOutcome::Timeout);
-            }
-        }
-    }
-
-    /// Sleeps until a listener's descriptor is readable, `timeout` passes
-    /// (`Duration::MAX`: never) or a signal arrives; `ppoll` takes the timeout in
-    /// nanoseconds.
-    #[allow(unsafe_code)]
-    fn poll_listeners(&self, timeout: Duration) -> Result<Poll, WaitError> {
-        // ppoll writes only `revents`, which nobody reads: poll a copy on the stack.
-        let mut fds = self.pollfds;
-        let ts = (timeout != Duration::MAX).then(|| libc::timespec {
-            tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
-            tv_nsec: libc::c_long::from(timeout.subsec_nanos()),
-        });
-        let ts_ptr = ts.as_ref().map_or(core::ptr::null(), core::ptr::from_ref);
-        let nfds = libc::nfds_t::try_from(self.listeners.len()).unwrap_or(0);
-        // SAFETY: `fds` is a valid array of at least `nfds` pollfd, `ts_ptr` null or a
-        // valid timespec, and a null signal mask keeps the thread's mask; all live across
-        // the call.
-        let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), nfds, ts_ptr, core::ptr::null()) };
-        match rc {
-            0 => Ok(Poll::TimedOut),
-            n if n > 0 => Ok(Poll::Readable),
-            _ => {
-                let err = std::io::Error::last_os_error();
-                if err.kind() == std::io::ErrorKind::Interrupted {
-                    Ok(Poll::Interrupted)
-                } else {
-                    Err(WaitError::Poll { source: err })
-                }
-            }
-        }
-    }
 }
 
-/// What [`Waiter::poll_listeners`] saw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Poll {
-    Readable,
-    TimedOut,
-    Interrupted,
+/// Sleeps until `fd` is readable or `timeout` passes (or a signal arrives); returns
+/// whether it is readable. For a thread that reads a device on its own; like every
+/// blocking wait of vsj-bus it is delayed by the slow-wake knob.
+///
+/// # Errors
+/// [`WaitError::Poll`] if `ppoll` fails.
+pub fn wait_readable(fd: std::os::fd::RawFd, timeout: Duration) -> Result<bool, WaitError> {
+    let mut fds = [sys::pollfd(fd)];
+    let deadline = monotonic_ns().saturating_add(u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX));
+    Ok(sys::block(&mut fds, Some(deadline))? == sys::Woke::Readable)
 }
