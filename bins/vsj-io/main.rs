@@ -43,6 +43,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         rig,
         port: args.port,
         deadline_us: args.deadline_us,
+        wait: vsj_bus::WaitPolicy::from_env()?,
     })
     .context("vsj-io")?;
     tracing::info!(

@@ -65,6 +65,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         opts.link = link;
     }
     opts.corrupt_probability = cli.corrupt_probability;
+    opts.wait = vsj_bus::WaitPolicy::from_env()?;
     let summary = rig_sim::run(opts)?;
     tracing::info!("stopped: {summary}");
     Ok(())

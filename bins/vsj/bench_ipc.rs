@@ -16,6 +16,10 @@
 //! = parent's stamp on receiving the pong - send stamp; one-way = peer's stamp - send
 //! stamp (one `CLOCK_MONOTONIC` for both processes).
 //!
+//! The parent runs on the first CPU and the peer on the last, so every hop crosses
+//! CPUs, as between two processes of the loop on different cores (on one CPU they share
+//! it).
+//!
 //! | mode | send | receive |
 //! |---|---|---|
 //! | `iox2-event` | `publish_and_notify` | `Waiter::wait`, then `receive` (as vsj's nodes do) |
@@ -35,6 +39,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context as _, bail};
 use serde::Serialize;
 use vsj_bus::{Bus, Instance, Message, NodeLiveness, SensorSample, TorqueCommand, WaitOutcome, Waiter, monotonic_ns};
+use vsj_stats::{Histogram, Percentiles};
 
 /// How long the parent waits for the peer to start and for each answer.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -86,6 +91,9 @@ pub struct PeerArgs {
     /// Exit with an error after this long without a ping (the parent is gone).
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub idle_timeout_ms: u64,
+    /// Run on this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
 }
 
 /// One transport with one way of waiting.
@@ -192,12 +200,43 @@ pub fn run(args: &BenchIpcArgs, json: bool, peer_command: &[&str]) -> anyhow::Re
     Ok(())
 }
 
+/// This machine's cost of waking a process: the one-way latency of an iceoryx2 event hop
+/// (`iox2-event` mode, `round_trips` measured after `warmup`) between this process and a
+/// peer, in a fresh instance of its own. For the headers of `vsj bench loop` and
+/// `vsj check`.
+///
+/// # Errors
+/// As [`run`].
+pub fn event_wake_up(round_trips: usize, warmup: usize, peer_command: &[&str]) -> anyhow::Result<Percentiles> {
+    let scratch = Scratch::create(Instance::unique("wake-up"))?;
+    let result = (|| {
+        let bus = Bus::open(&scratch.instance, "bench-wake-up").context("opening the probe's bus")?;
+        let parent = Parent {
+            bus: &bus,
+            scratch: &scratch,
+            peer_command,
+            warmup,
+            round_trips,
+        };
+        parent.measure(Mode::Iox2Event)
+    })();
+    let cleanup = scratch.finish();
+    let r = result?;
+    cleanup?;
+    Ok(r.one_way_us)
+}
+
 /// The benchmark's instance and socket directory, removed at the end (by
 /// [`Scratch::finish`], or by `Drop` if that is never reached).
 struct Scratch {
     instance: Instance,
     dir: PathBuf,
     armed: bool,
+    /// (this process's CPU, the peer's) while measuring: a hop always crosses CPUs (the
+    /// case of processes on different cores, the usual one); `None` on a 1-CPU machine.
+    cpus: Option<(usize, usize)>,
+    /// The CPUs this thread could use before it was pinned, to restore.
+    allowed: Vec<usize>,
 }
 
 impl Scratch {
@@ -207,10 +246,22 @@ impl Scratch {
             .mode(0o700)
             .create(&dir)
             .with_context(|| format!("creating {}", dir.display()))?;
+        let allowed = vsj_rt::allowed_cpus().unwrap_or_default();
+        let cpus = match (allowed.first(), allowed.last()) {
+            (Some(&a), Some(&b)) if a != b => Some((a, b)),
+            _ => None,
+        };
+        if let Some((mine, _)) = cpus
+            && let Err(e) = vsj_rt::pin_current_thread(&[mine])
+        {
+            tracing::debug!("cannot pin the benchmark to CPU {mine}: {e}");
+        }
         Ok(Self {
             instance,
             dir,
             armed: true,
+            cpus,
+            allowed,
         })
     }
 
@@ -221,6 +272,7 @@ impl Scratch {
     /// Removes everything; call after every bus port and node of this process is gone.
     fn finish(mut self) -> anyhow::Result<()> {
         self.armed = false;
+        self.unpin();
         let dir = match std::fs::remove_dir_all(&self.dir) {
             Err(e) if e.kind() != io::ErrorKind::NotFound => {
                 Err(e).with_context(|| format!("removing {}", self.dir.display()))
@@ -235,9 +287,18 @@ impl Scratch {
     }
 }
 
+impl Scratch {
+    fn unpin(&self) {
+        if self.cpus.is_some() && !self.allowed.is_empty() {
+            let _ = vsj_rt::pin_current_thread(&self.allowed);
+        }
+    }
+}
+
 impl Drop for Scratch {
     fn drop(&mut self) {
         if self.armed {
+            self.unpin();
             let _ = std::fs::remove_dir_all(&self.dir);
             let _ = vsj_bus::remove_instance_files(&self.instance);
         }
@@ -270,8 +331,8 @@ fn measure_all(args: &BenchIpcArgs, peer_command: &[&str], scratch: &Scratch) ->
     let iox2_poll = parent.measure(Mode::Iox2Poll)?;
     let uds_poll = parent.measure(Mode::UdsPoll)?;
     let ratio = |iox2: &ModeResult, uds: &ModeResult| Ratio {
-        rtt_p50: round3(iox2.rtt_us.p50 / uds.rtt_us.p50),
-        rtt_p99: round3(iox2.rtt_us.p99 / uds.rtt_us.p99),
+        rtt_p50: round3(iox2.rtt_us.p50_us / uds.rtt_us.p50_us),
+        rtt_p99: round3(iox2.rtt_us.p99_us / uds.rtt_us.p99_us),
     };
     Ok(Report {
         round_trips: args.round_trips,
@@ -387,8 +448,8 @@ impl Parent<'_> {
         self.hello(link, peer)?;
 
         let total = self.warmup + self.round_trips;
-        let mut rtt = Vec::with_capacity(self.round_trips);
-        let mut one_way = Vec::with_capacity(self.round_trips);
+        let mut rtt = Histogram::new();
+        let mut one_way = Histogram::new();
         for seq in 1..=total as u64 {
             if seq.is_multiple_of(INTERRUPT_CHECK_EVERY) && self.interrupted() {
                 return Err(Interrupted.into());
@@ -404,17 +465,17 @@ impl Parent<'_> {
                 }
             };
             if seq > self.warmup as u64 {
-                rtt.push(t1.saturating_sub(t0));
-                one_way.push(pong.sent_ns.saturating_sub(t0));
+                rtt.record_ns(t1.saturating_sub(t0));
+                one_way.record_ns(pong.sent_ns.saturating_sub(t0));
             }
         }
 
         link.send(&ping(STOP_SEQ, monotonic_ns()))?;
         peer.finish(REPLY_TIMEOUT)?;
         Ok(ModeResult {
-            count: rtt.len(),
-            rtt_us: Percentiles::of(&mut rtt),
-            one_way_us: Percentiles::of(&mut one_way),
+            count: usize::try_from(rtt.len()).unwrap_or(usize::MAX),
+            rtt_us: percentiles_of(&rtt),
+            one_way_us: percentiles_of(&one_way),
         })
     }
 
@@ -482,6 +543,9 @@ impl Peer {
             .arg0(&exe)
             .args(peer_command)
             .args(["--mode", mode.name(), "--instance", scratch.instance.as_str()]);
+        if let Some((_, peer_cpu)) = scratch.cpus {
+            command.arg("--cpu").arg(peer_cpu.to_string());
+        }
         if let Some(socket) = socket {
             command.arg("--socket").arg(socket);
         }
@@ -553,6 +617,9 @@ impl Drop for Peer {
 /// closing the connection, or no ping for `--idle-timeout-ms`.
 pub fn peer(args: &PeerArgs) -> anyhow::Result<()> {
     let idle = Duration::from_millis(args.idle_timeout_ms);
+    if let Some(cpu) = args.cpu {
+        vsj_rt::pin_current_thread(&[cpu]).with_context(|| format!("pinning the peer to CPU {cpu}"))?;
+    }
     // The parent's death re-parents this process: then there is no one to answer.
     let parent = std::os::unix::process::parent_id();
     let parent_alive = move || -> anyhow::Result<()> {
@@ -945,44 +1012,23 @@ impl Frame for TorqueCommand {
 // ---------------------------------------------------------------------------------
 // Results
 
-/// Latency percentiles, µs.
-#[derive(Debug, Clone, Copy, Serialize)]
-struct Percentiles {
-    p50: f64,
-    p90: f64,
-    p99: f64,
-    p99_9: f64,
-    max: f64,
-}
-
-impl Percentiles {
-    /// Nearest-rank percentiles of `ns` (sorted in place), converted to µs.
-    fn of(ns: &mut [u64]) -> Self {
-        ns.sort_unstable();
-        let at = |p: f64| -> f64 {
-            if ns.is_empty() {
-                return f64::NAN;
-            }
-            // Nearest rank: the smallest value with at least p of the samples at or below it.
-            let rank = (p * ns.len() as f64).ceil() as usize;
-            let i = rank.clamp(1, ns.len()) - 1;
-            ns[i] as f64 / 1000.0
-        };
-        Self {
-            p50: at(0.50),
-            p90: at(0.90),
-            p99: at(0.99),
-            p99_9: at(0.999),
-            max: at(1.0),
-        }
-    }
-}
-
 #[derive(Debug, Serialize)]
 struct ModeResult {
     count: usize,
     rtt_us: Percentiles,
     one_way_us: Percentiles,
+}
+
+/// Percentiles of a histogram that has samples (an empty one gives zeros).
+fn percentiles_of(h: &Histogram) -> Percentiles {
+    h.percentiles().unwrap_or(Percentiles {
+        count: 0,
+        p50_us: 0.0,
+        p90_us: 0.0,
+        p99_us: 0.0,
+        p99_9_us: 0.0,
+        max_us: 0.0,
+    })
 }
 
 #[derive(Debug, Serialize)]
@@ -1054,13 +1100,13 @@ impl Report {
                 "{:<12} {:>7}  {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9.2}  {:>9.2} {:>9.2}",
                 mode.name(),
                 r.count,
-                r.rtt_us.p50,
-                r.rtt_us.p90,
-                r.rtt_us.p99,
-                r.rtt_us.p99_9,
-                r.rtt_us.max,
-                r.one_way_us.p50,
-                r.one_way_us.p99
+                r.rtt_us.p50_us,
+                r.rtt_us.p90_us,
+                r.rtt_us.p99_us,
+                r.rtt_us.p99_9_us,
+                r.rtt_us.max_us,
+                r.one_way_us.p50_us,
+                r.one_way_us.p99_us
             );
         }
         let ratios = &self.iox2_over_uds;
@@ -1103,18 +1149,5 @@ mod tests {
         t.encode(&mut buf[..TorqueCommand::LEN]);
         assert_eq!(TorqueCommand::decode(&buf[..TorqueCommand::LEN]), t);
         assert_eq!(buf[32..40], 42u64.to_le_bytes());
-    }
-
-    #[test]
-    fn nearest_rank_percentiles() {
-        let mut ns: Vec<u64> = (1..=1000).rev().map(|i| i * 1000).collect();
-        let p = Percentiles::of(&mut ns);
-        assert_eq!(p.p50, 500.0);
-        assert_eq!(p.p90, 900.0);
-        assert_eq!(p.p99, 990.0);
-        assert_eq!(p.p99_9, 999.0);
-        assert_eq!(p.max, 1000.0);
-        let p = Percentiles::of(&mut [5000]);
-        assert_eq!((p.p50, p.max), (5.0, 5.0));
     }
 }

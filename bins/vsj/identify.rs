@@ -22,8 +22,8 @@ use anyhow::{Context as _, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use vsj_bus::{
-    Bus, ExternalTorque, Instance, JointSetpoint, MotorReference, Publisher, SensorSample, SetpointStatus, SimTruth,
-    Subscriber, TorqueCommand, WaitOutcome, Waiter, monotonic_ns,
+    Bus, CycleWaiter, ExternalTorque, Instance, JointSetpoint, MotorReference, Publisher, SensorSample, SetpointStatus,
+    SimTruth, Subscriber, TorqueCommand, WaitMode, WaitOutcome, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
 };
 use vsj_control::{ExactInverter, JointTarget, MotorAngles};
 use vsj_ident::chirp::{LogChirp, corner_for_acceleration};
@@ -219,6 +219,43 @@ impl Recording {
     }
 }
 
+/// The controller's command for one cycle (or a later one), as a [`WaitSource`]; every
+/// command of that controller seen meanwhile goes into `log` as (seq, sent_ns).
+struct Answer<'a> {
+    commands: &'a Subscriber<TorqueCommand>,
+    waiter: &'a mut Waiter,
+    controller_id: u64,
+    seq: u64,
+    log: &'a mut Vec<(u64, u64)>,
+}
+
+impl WaitSource for Answer<'_> {
+    type Item = ();
+    type Error = anyhow::Error;
+
+    fn take(&mut self) -> anyhow::Result<Option<()>> {
+        let mut seen = false;
+        let (id, seq, log) = (self.controller_id, self.seq, &mut *self.log);
+        self.commands.drain(|c| {
+            if c.controller_id == id {
+                log.push((c.seq, c.sent_ns));
+                if c.seq >= seq {
+                    seen = true;
+                }
+            }
+        })?;
+        Ok(seen.then_some(()))
+    }
+
+    fn fds(&mut self) -> &mut [libc::pollfd] {
+        self.waiter.fds_mut()
+    }
+
+    fn clear(&mut self) -> anyhow::Result<()> {
+        Ok(self.waiter.clear()?)
+    }
+}
+
 struct Lab {
     /// The node: kept alive for the ports.
     _bus: Bus,
@@ -230,6 +267,8 @@ struct Lab {
     commands: Subscriber<TorqueCommand>,
     /// Wakes on torque commands.
     cmd_waiter: Waiter,
+    /// Polls for the controller's answer to a cycle.
+    cmd_wait: CycleWaiter,
     setpoint_pub: Publisher<JointSetpoint>,
     torque_pub: Publisher<ExternalTorque>,
     reference_pub: Publisher<MotorReference>,
@@ -275,6 +314,7 @@ impl Lab {
             refs,
             commands,
             cmd_waiter,
+            cmd_wait: CycleWaiter::new(WaitPolicy::new(WaitMode::Hybrid), Duration::from_millis(1)),
             setpoint_pub,
             torque_pub,
             reference_pub,
@@ -482,27 +522,20 @@ impl Lab {
         timeout: Duration,
         log: &mut Vec<(u64, u64)>,
     ) -> anyhow::Result<bool> {
-        let t0 = Instant::now();
-        loop {
-            let mut seen = false;
-            self.commands.drain(|c| {
-                if c.controller_id == controller_id {
-                    log.push((c.seq, c.sent_ns));
-                    if c.seq >= seq {
-                        seen = true;
-                    }
-                }
-            })?;
-            if seen {
-                return Ok(true);
-            }
-            let left = timeout.saturating_sub(t0.elapsed());
-            if left.is_zero() {
-                return Ok(false);
-            }
-            if self.cmd_waiter.wait(left)? == WaitOutcome::Interrupted {
-                return Err(Interrupted.into());
-            }
+        // Polled: the controller answers within microseconds of the sample, and a
+        // wake-up per cycle would cost more than that on a slow host.
+        let deadline = monotonic_ns().saturating_add(u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX));
+        let mut source = Answer {
+            commands: &self.commands,
+            waiter: &mut self.cmd_waiter,
+            controller_id,
+            seq,
+            log,
+        };
+        match self.cmd_wait.wait_until(&mut source, deadline)? {
+            Waited::Item((), _) => Ok(true),
+            Waited::Timeout => Ok(false),
+            Waited::Interrupted => Err(Interrupted.into()),
         }
     }
 

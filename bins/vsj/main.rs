@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod args;
 mod bench_ipc;
 mod bench_loop;
+mod check;
 mod echo;
 mod identify;
 mod model_cmd;
@@ -78,6 +79,9 @@ enum Command {
     /// Benchmarks of the running system.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// What this host offers a real-time loop (like cyclictest): scheduling privileges,
+    /// wake-up cost, sleep lateness, stalls, and the wait mode it recommends.
+    Check(check::CheckArgs),
     /// Identification experiments (paper sec. V): release tests, Table I, sweeps.
     #[command(subcommand)]
     Identify(identify::IdentifyCommand),
@@ -138,6 +142,7 @@ fn main() -> ExitCode {
             bench_ipc::run(&a, out.json, &["bench", "ipc-peer"])
         }
         Command::Bench(BenchCommand::IpcPeer(a)) => bench_ipc::peer(&a),
+        Command::Check(a) => check::check(&a, out),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
         Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
     };

@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use serde::Deserialize;
+use vsj_bus::WaitMode;
 use vsj_bus::{MAX_PROCESSES, PROCESS_NAME_LEN, ProcessEntry};
 use vsj_model::config::{Checker, ConfigError, load_toml, parse_toml};
 
@@ -82,6 +83,81 @@ pub struct ProcessSpec {
     /// takes a whole core.
     #[serde(default)]
     pub realtime_priority: u8,
+    /// The CPUs the process may run on: `"loop"` (the loop's core: the highest-numbered
+    /// CPU the launcher may use), `"rest"` (every other CPU the launcher may use; the
+    /// loop's core too if it is the only one), or a list of CPU numbers. Unset: wherever
+    /// the kernel puts it. See [`Cpus`].
+    #[serde(default)]
+    pub cpus: Option<Cpus>,
+    /// How the process waits for its cycle (`VSJ_WAIT`): `"event"`, `"spin"` or
+    /// `"hybrid"`, for processes built on vsj-bus's cycle waits (vsj-io, the simulator,
+    /// controllers); others ignore it. Unset: the process's default (`hybrid`). An `env`
+    /// entry for `VSJ_WAIT` wins over it.
+    #[serde(default)]
+    pub wait: Option<WaitMode>,
+    /// The longest single spin of the process's waits, us (`VSJ_SPIN_LIMIT_US`,
+    /// 1..=100000). Unset: 2000.
+    #[serde(default)]
+    pub spin_limit_us: Option<u64>,
+}
+
+/// Where a process may run: a named group of the CPUs the launcher may use, or a list.
+///
+/// The loop of a 2-core machine runs best with vsj-io and its controllers sharing one
+/// core (`"loop"`) at one real-time priority, where they hand each cycle to each other
+/// without a wake-up, and everything else, the simulator and the kernel's serial workers
+/// included, on the other (`"rest"`).
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(untagged)]
+pub enum Cpus {
+    /// A named group.
+    Group(CpuGroup),
+    /// These CPU numbers (those the launcher may not use are left out; none left: the
+    /// process is not pinned, and the launcher warns).
+    List(Vec<usize>),
+}
+
+/// A named group of CPUs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CpuGroup {
+    /// The loop's core: the highest-numbered CPU the launcher may use.
+    Loop,
+    /// Every other CPU the launcher may use (the loop's core if it is the only one).
+    Rest,
+}
+
+impl Cpus {
+    /// The CPUs this names on a machine where the launcher may use `allowed`
+    /// (ascending); empty if none of them is allowed.
+    #[must_use]
+    pub fn resolve(&self, allowed: &[usize]) -> Vec<usize> {
+        let Some(&last) = allowed.iter().max() else {
+            return Vec::new();
+        };
+        match self {
+            Cpus::Group(CpuGroup::Loop) => vec![last],
+            Cpus::Group(CpuGroup::Rest) if allowed.len() == 1 => vec![last],
+            Cpus::Group(CpuGroup::Rest) => allowed.iter().copied().filter(|&c| c != last).collect(),
+            Cpus::List(list) => {
+                let mut v: Vec<usize> = list.iter().copied().filter(|c| allowed.contains(c)).collect();
+                v.sort_unstable();
+                v.dedup();
+                v
+            }
+        }
+    }
+
+    /// Whether two placements can share a CPU (on any machine, for groups).
+    #[must_use]
+    pub fn may_share(a: Option<&Cpus>, b: Option<&Cpus>) -> bool {
+        match (a, b) {
+            (Some(Cpus::Group(x)), Some(Cpus::Group(y))) => x == y,
+            (Some(Cpus::List(x)), Some(Cpus::List(y))) => x.iter().any(|c| y.contains(c)),
+            // A group and a list, or an unpinned process: it depends on the machine.
+            _ => true,
+        }
+    }
 }
 
 /// Default of [`ProcessSpec::ready_timeout_ms`].
@@ -251,6 +327,9 @@ impl ProcessSpec {
             stop_timeout_ms: DEFAULT_STOP_TIMEOUT_MS,
             nice: 0,
             realtime_priority: 0,
+            cpus: None,
+            wait: None,
+            spin_limit_us: None,
         }
     }
 
@@ -306,6 +385,34 @@ impl LaunchConfig {
         c.finish(file)
     }
 
+    /// vsj-io polls for its controller's command (unless it waits by `event`): a
+    /// controller pinned where vsj-io is pinned must share its real-time priority, or it
+    /// could not run while vsj-io polls (and every cycle would miss its deadline).
+    fn check_loop_core(&self, c: &mut Checker) {
+        let by_role = |r: Role| self.processes.iter().enumerate().filter(move |(_, p)| p.role == r);
+        for (_, io) in by_role(Role::Io) {
+            if io.wait == Some(WaitMode::Event) || io.cpus.is_none() {
+                continue;
+            }
+            for (k, ctl) in by_role(Role::Controller) {
+                if ctl.cpus.is_some()
+                    && Cpus::may_share(io.cpus.as_ref(), ctl.cpus.as_ref())
+                    && ctl.realtime_priority != io.realtime_priority
+                {
+                    c.fail(
+                        &format!("process[{k}].realtime_priority"),
+                        format!(
+                            "{} may share a core with {} (`cpus`), so it needs {}'s realtime_priority {} \
+                             (got {}): vsj-io polls for the command and a lower-priority controller on its \
+                             core could not run; give them the same priority or other cores",
+                            ctl.name, io.name, io.name, io.realtime_priority, ctl.realtime_priority
+                        ),
+                    );
+                }
+            }
+        }
+    }
+
     fn check(&self, c: &mut Checker) {
         if self.processes.is_empty() {
             c.fail("process", "no [[process]] tables: nothing to launch");
@@ -319,6 +426,7 @@ impl LaunchConfig {
                 ),
             );
         }
+        self.check_loop_core(c);
         let dummy: BTreeMap<String, String> = PLACEHOLDERS.iter().map(|p| ((*p).to_owned(), String::new())).collect();
         for (i, p) in self.processes.iter().enumerate() {
             let key = |k: &str| format!("process[{i}].{k}");
@@ -340,6 +448,19 @@ impl LaunchConfig {
             }
             if p.bin.trim().is_empty() {
                 c.fail(&key("bin"), "must name a program");
+            }
+            if let Some(us) = p.spin_limit_us
+                && !(1..=100_000).contains(&us)
+            {
+                c.fail(&key("spin_limit_us"), format!("must be within 1..=100000 (got {us})"));
+            }
+            if let Some(Cpus::List(list)) = &p.cpus {
+                if list.is_empty() {
+                    c.fail(&key("cpus"), "an empty list: leave `cpus` out to run anywhere");
+                }
+                if let Some(bad) = list.iter().find(|&&cpu| cpu >= vsj_rt::MAX_CPUS) {
+                    c.fail(&key("cpus"), format!("CPU {bad} is beyond {}", vsj_rt::MAX_CPUS - 1));
+                }
             }
             if let Err(e) = expand(&p.bin, &dummy) {
                 c.fail(&key("bin"), e);

@@ -51,7 +51,7 @@ pub mod policy;
 pub mod signal;
 pub mod supervisor;
 
-pub use config::{LaunchConfig, ProcessSpec, Ready, RestartPolicy, Role};
+pub use config::{CpuGroup, Cpus, LaunchConfig, ProcessSpec, Ready, RestartPolicy, Role};
 pub use policy::{Backoff, RestartBudget, RestartDecision};
 pub use signal::{Signal, is_alive, realtime_priority_of, send_signal};
 pub use supervisor::{LAUNCHER_NODE, LaunchError, LaunchOptions, Launcher, Phase, describe_exit, log_file, log_tail};

@@ -117,21 +117,28 @@ fn kill(pid: u32, signal: libc::c_int) -> io::Result<()> {
 ///   0.10 opens its files without `O_CLOEXEC`; a child that inherited the launcher's
 ///   node lock would keep the launcher's node "alive" after the launcher died, and
 ///   hold its services open.
+/// - it runs at `nice`, under `SCHED_FIFO` at `realtime_priority` (if > 0) and on
+///   `cpus` (if given), as far as it is allowed (the launcher reads them back and warns).
 #[allow(unsafe_code)]
-pub fn prepare_child(command: &mut Command, nice: i32, realtime_priority: u8) {
+pub fn prepare_child(command: &mut Command, nice: i32, realtime_priority: u8, cpus: Option<vsj_rt::CpuSet>) {
     let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
-    // SAFETY: the closure runs in the forked child before exec and only makes
+    // SAFETY: the closure runs in the forked child before exec, makes only
     // async-signal-safe system calls (prctl, getppid, setpriority, sched_setscheduler,
-    // close_range, fcntl); it allocates
-    // only on the error path (a failed spawn, which std reports through its pipe).
+    // sched_setaffinity, close_range, fcntl) and never allocates: its errors are plain
+    // OS error numbers, which std reports through its pipe.
     unsafe {
         command.pre_exec(move || {
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) != 0 {
                 return Err(io::Error::last_os_error());
             }
-            // The launcher died between fork and prctl: do not start an orphan.
+            // The launcher died between fork and prctl: do not start an orphan (ESRCH:
+            // "no such process", the parent).
             if libc::getppid() != parent {
-                return Err(io::Error::other("the launcher exited while starting this process"));
+                return Err(io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            if let Some(set) = &cpus {
+                // Best effort; the launcher reads the affinity back and warns.
+                let _ = set.apply_to_current_thread();
             }
             if nice != 0 {
                 // Best effort: without privileges a negative niceness is refused.
@@ -206,7 +213,7 @@ mod tests {
             let mut command = Command::new("sh");
             command.args(["-c", &format!("[ -e /proc/self/fd/{fd} ] && echo open || echo closed")]);
             if prepared {
-                prepare_child(&mut command, 0, 0);
+                prepare_child(&mut command, 0, 0, None);
             }
             let out = command.output().unwrap();
             String::from_utf8_lossy(&out.stdout).trim().to_owned()

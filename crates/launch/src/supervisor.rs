@@ -18,7 +18,7 @@ use vsj_bus::{
     Publisher, Subscriber, SwapRequest, SwapStatus, WaitOutcome, monotonic_ns,
 };
 
-use crate::config::{LaunchConfig, ProcessSpec, Ready, expand};
+use crate::config::{LaunchConfig, ProcessSpec, Ready, Role, expand};
 use crate::policy::{Backoff, RestartBudget, RestartDecision};
 use crate::signal::{Signal, is_alive, prepare_child, realtime_priority_of, send_signal, signal_name};
 
@@ -219,6 +219,8 @@ struct Proc {
     program: PathBuf,
     args: Vec<String>,
     env: Vec<(String, String)>,
+    /// The CPUs it is pinned to (`cpus` resolved on this machine); `None`: anywhere.
+    cpus: Option<Vec<usize>>,
     log: PathBuf,
     state: u8,
     child: Option<Child>,
@@ -377,6 +379,7 @@ impl Launcher {
         .map(|(k, v)| (k.to_owned(), v))
         .collect();
 
+        let allowed = vsj_rt::allowed_cpus().unwrap_or_default();
         let mut procs = Vec::new();
         for spec in config.in_start_order() {
             let expand_for = |s: &str| {
@@ -392,15 +395,39 @@ impl Launcher {
                 searched,
             })?;
             let args = spec.args.iter().map(|a| expand_for(a)).collect::<Result<_, _>>()?;
-            let env = spec
+            let mut env: Vec<(String, String)> = spec
                 .env
                 .iter()
                 .map(|(k, v)| Ok((k.clone(), expand_for(v)?)))
                 .collect::<Result<_, LaunchError>>()?;
+            // The wait keys, unless the process's `env` says otherwise.
+            let mut set_default = |k: &str, v: Option<String>| {
+                if let Some(v) = v
+                    && !env.iter().any(|(e, _)| e == k)
+                {
+                    env.push((k.to_owned(), v));
+                }
+            };
+            set_default(vsj_bus::WAIT_ENV, spec.wait.map(|w| w.to_string()));
+            set_default(vsj_bus::SPIN_LIMIT_ENV, spec.spin_limit_us.map(|u| u.to_string()));
+            let cpus = spec.cpus.as_ref().and_then(|c| {
+                let resolved = c.resolve(&allowed);
+                if resolved.is_empty() {
+                    warn!(
+                        "{}: none of cpus {c:?} is available here (this machine lets vsj use {allowed:?}); \
+                         it runs unpinned",
+                        spec.name
+                    );
+                    None
+                } else {
+                    Some(resolved)
+                }
+            });
             procs.push(Proc {
                 program,
                 args,
                 env,
+                cpus,
                 log: log_file(instance, &spec.name),
                 state: ProcessEntry::PENDING,
                 child: None,
@@ -797,7 +824,15 @@ impl Launcher {
     fn spawn(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
         let instance = self.instance.clone();
         let p = &mut self.procs[i];
-        let child = spawn_child(&instance, &p.spec, &p.program, &p.args, &p.env, &p.log)?;
+        let child = spawn_child(
+            &instance,
+            &p.spec,
+            &p.program,
+            &p.args,
+            &p.env,
+            p.cpus.as_deref(),
+            &p.log,
+        )?;
         p.child = Some(child);
         p.state = ProcessEntry::STARTING;
         p.started = Some(now);
@@ -1042,8 +1077,16 @@ impl Launcher {
         start_env.push((CONTROLLER_ID_ENV.to_string(), controller_id.to_string()));
         start_env.push((STANDBY_ENV.to_string(), "1".to_string()));
         let old_pid = p.pid();
-        let child =
-            spawn_child(&self.instance, &p.spec, &program, &args, &start_env, &p.log).map_err(|e| e.to_string())?;
+        let child = spawn_child(
+            &self.instance,
+            &p.spec,
+            &program,
+            &args,
+            &start_env,
+            p.cpus.as_deref(),
+            &p.log,
+        )
+        .map_err(|e| e.to_string())?;
         let mut st = self.swap_status(
             r.id,
             SwapStatus::STARTING,
@@ -1234,13 +1277,14 @@ impl Drop for Launcher {
 }
 
 /// Starts one process of `spec` with its output appended to `log`, in its own process
-/// group, with `VSJ_INSTANCE` set.
+/// group, with `VSJ_INSTANCE` set, pinned to `cpus` if given.
 fn spawn_child(
     instance: &Instance,
     spec: &ProcessSpec,
     program: &Path,
     args: &[String],
     env: &[(String, String)],
+    cpus: Option<&[usize]>,
     log_path: &Path,
 ) -> Result<Child, LaunchError> {
     let spawn_error = |source| LaunchError::Spawn {
@@ -1279,7 +1323,22 @@ fn spawn_child(
         // Its own process group: a Ctrl-C in the terminal reaches only the
         // launcher, which then stops the stack in order.
         .process_group(0);
-    prepare_child(&mut command, spec.nice, spec.realtime_priority);
+    // A controller takes its real-time priority itself once its loop starts
+    // (`VSJ_REALTIME_PRIORITY`, vsj-bus's ControllerNode): it shares vsj-io's core, and
+    // its start-up and shut-down at that priority would keep vsj-io from the rig.
+    let controller_rt = spec.role == Role::Controller && spec.realtime_priority > 0;
+    if controller_rt {
+        command.env(
+            vsj_bus::controller::REALTIME_PRIORITY_ENV,
+            spec.realtime_priority.to_string(),
+        );
+    }
+    prepare_child(
+        &mut command,
+        spec.nice,
+        if controller_rt { 0 } else { spec.realtime_priority },
+        cpus.map(vsj_rt::CpuSet::from_cpus),
+    );
     let child = command.spawn().map_err(spawn_error)?;
     info!(
         "started {} (pid {}): {command_line}; log {}",
@@ -1287,7 +1346,16 @@ fn spawn_child(
         child.id(),
         log_path.display()
     );
-    if spec.realtime_priority > 0 && realtime_priority_of(child.id()) != Some(spec.realtime_priority) {
+    if let Some(cpus) = cpus
+        && vsj_rt::affinity_of(child.id()).is_ok_and(|got| got != cpus)
+    {
+        warn!(
+            "{}: could not pin it to CPUs {cpus:?}; it runs where the kernel puts it",
+            spec.name
+        );
+    }
+    if spec.realtime_priority > 0 && !controller_rt && realtime_priority_of(child.id()) != Some(spec.realtime_priority)
+    {
         warn!(
             "{}: real-time priority {} (SCHED_FIFO) refused: it needs root, CAP_SYS_NICE or an rtprio \
              limit (limits.conf); it runs at nice {} and may miss deadlines under load",

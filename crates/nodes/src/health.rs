@@ -39,6 +39,11 @@ impl HealthReporter {
         }
     }
 
+    /// Set the report of the process's main wait, published with the next health.
+    pub fn set_wait(&mut self, wait: vsj_bus::WaitReport) {
+        self.health.wait = wait;
+    }
+
     /// The state last set.
     pub fn state(&self) -> u8 {
         self.health.state

@@ -10,13 +10,14 @@
 //! because of the port.
 
 use std::io::ErrorKind;
+use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use serial2::SerialPort;
 use vsj_bus::{
-    ActivateResponse, ActivateServer, Bus, CycleTiming, Health, Instance, IoStatus, Publisher, SensorSample,
-    Subscriber, TorqueCommand, WaitOutcome, Waiter, monotonic_ns,
+    ActivateResponse, ActivateServer, Arrival, Bus, CycleTiming, CycleWaiter, Health, Instance, IoStatus, Publisher,
+    SensorSample, Subscriber, TorqueCommand, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
 };
 use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
 use vsj_wire::{CommandFrame, EnableFlags, Frame, Header, SensorFrame, StatusFlags};
@@ -34,6 +35,8 @@ pub struct IoOptions {
     pub port: Option<String>,
     /// Override of `rig.io.command_deadline_us`, us.
     pub deadline_us: Option<u32>,
+    /// How vsj-io waits for frames and commands (`VSJ_WAIT`; default `hybrid`).
+    pub wait: WaitPolicy,
 }
 
 /// Totals at exit.
@@ -62,6 +65,117 @@ pub enum IoError {
     /// The event waiter could not be created.
     #[error("cannot create the event waiter: {0}")]
     Wait(#[from] vsj_bus::WaitError),
+}
+
+/// Why reading the port stopped.
+#[derive(Debug, thiserror::Error)]
+enum PortReadError {
+    /// The rig closed the line (read returned 0).
+    #[error("closed by the rig")]
+    Closed,
+    /// The read failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// Sleeping on the port failed.
+    #[error(transparent)]
+    Wait(#[from] vsj_bus::WaitError),
+}
+
+/// The sensor frames on the serial port, as a [`WaitSource`]: `take` reads whatever the
+/// port holds (never blocking) and yields once at least one whole frame is decoded.
+struct PortFrames<'a> {
+    port: &'a SerialPort,
+    decoder: &'a mut vsj_wire::Decoder,
+    frames: &'a mut Vec<Frame>,
+    fds: [libc::pollfd; 1],
+    buf: [u8; 512],
+}
+
+impl WaitSource for PortFrames<'_> {
+    type Item = ();
+    type Error = PortReadError;
+
+    fn take(&mut self) -> Result<Option<()>, PortReadError> {
+        loop {
+            match self.port.read(&mut self.buf) {
+                Ok(0) => return Err(PortReadError::Closed),
+                Ok(n) => {
+                    let frames = &mut *self.frames;
+                    self.decoder.push(self.buf.get(..n).unwrap_or(&[]), |f| frames.push(f));
+                }
+                Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => break,
+                // A signal (SIGTERM: the caller disables the motors first).
+                Err(e) if e.kind() == ErrorKind::Interrupted => break,
+                Err(e) => return Err(PortReadError::Io(e)),
+            }
+        }
+        Ok(self
+            .frames
+            .iter()
+            .any(|f| matches!(f, Frame::Sensor { .. }))
+            .then_some(()))
+    }
+
+    fn fds(&mut self) -> &mut [libc::pollfd] {
+        &mut self.fds
+    }
+
+    fn clear(&mut self) -> Result<(), PortReadError> {
+        Ok(())
+    }
+}
+
+/// The active controller's command for one cycle, as a [`WaitSource`]; commands of other
+/// controllers seen meanwhile are noted as standby.
+struct Commands<'a> {
+    torque: &'a Subscriber<TorqueCommand>,
+    waiter: &'a mut Waiter,
+    arbiter: &'a mut Arbiter,
+    seq: u64,
+    /// vsj-io's own time in the drains beyond [`HOUSEKEEPING_ALLOWANCE`] (connecting a
+    /// new controller's publisher), ns: it extends the deadline.
+    own_work_ns: u64,
+}
+
+impl WaitSource for Commands<'_> {
+    type Item = TorqueCommand;
+    type Error = vsj_bus::WaitError;
+
+    fn take(&mut self) -> Result<Option<TorqueCommand>, vsj_bus::WaitError> {
+        let t0 = monotonic_ns();
+        let mut got = None;
+        let active = self.arbiter.active;
+        let mut standby = [(0u64, 0u64); 8];
+        let mut n_standby = 0;
+        let (seq, arbiter) = (self.seq, &mut *self.arbiter);
+        let drained = self.torque.drain(|c| {
+            if c.controller_id == active && active != 0 {
+                if c.seq == seq {
+                    got = Some(c);
+                }
+            } else if n_standby < standby.len() {
+                standby[n_standby] = (c.controller_id, c.seq);
+                n_standby += 1;
+            }
+        });
+        if let Err(e) = drained {
+            tracing::warn!("torque receive failed: {e}");
+        }
+        for &(id, s) in &standby[..n_standby] {
+            arbiter.note_standby(id, s);
+        }
+        let spent = monotonic_ns().saturating_sub(t0);
+        self.own_work_ns += spent.saturating_sub(HOUSEKEEPING_ALLOWANCE_NS);
+        Ok(got)
+    }
+
+    fn fds(&mut self) -> &mut [libc::pollfd] {
+        self.waiter.fds_mut()
+    }
+
+    fn clear(&mut self) -> Result<(), vsj_bus::WaitError> {
+        self.waiter.clear()
+    }
 }
 
 /// The state of the serial port, as published in [`IoStatus::port_state`].
@@ -93,7 +207,15 @@ fn port_path(instance: &Instance, port: &str) -> PathBuf {
 
 /// How long vsj-io's own bus operations of one cycle normally take; beyond this they
 /// are connection set-ups (new subscribers or publishers), which extend the deadline.
-const HOUSEKEEPING_ALLOWANCE: Duration = Duration::from_micros(20);
+const HOUSEKEEPING_ALLOWANCE_NS: u64 = 20_000;
+
+/// vsj-io polls for a command for twice the 99th percentile of the answer times it
+/// caught by polling, plus this, ns ...
+const ANSWER_MARGIN_NS: u64 = 20_000;
+/// ... and at least this long, ns.
+const MIN_ANSWER_POLL_NS: u64 = 50_000;
+/// Slow answers in a row after which vsj-io warns that its controller cannot run.
+const SLOW_ANSWERS_WARNING: u64 = 1_000;
 
 /// Reconnect delays: 50 ms doubling to 1 s.
 #[derive(Debug, Clone, Copy)]
@@ -243,43 +365,6 @@ pub fn load_torque_from_force(joint: &JointModel, force: f64, theta: f64, p: f64
     force * theta * r * r / p
 }
 
-/// The last `N` cycle latencies, for percentiles.
-#[derive(Debug, Clone)]
-struct Latencies {
-    ring: Vec<u64>,
-    next: usize,
-    filled: bool,
-    scratch: Vec<u64>,
-}
-
-impl Latencies {
-    fn new(n: usize) -> Latencies {
-        Latencies {
-            ring: vec![0; n],
-            next: 0,
-            filled: false,
-            scratch: Vec::with_capacity(n),
-        }
-    }
-    fn push(&mut self, ns: u64) {
-        self.ring[self.next] = ns;
-        self.next = (self.next + 1) % self.ring.len();
-        self.filled |= self.next == 0;
-    }
-    /// (p50, p99) in ns.
-    fn percentiles(&mut self) -> (u64, u64) {
-        let n = if self.filled { self.ring.len() } else { self.next };
-        if n == 0 {
-            return (0, 0);
-        }
-        self.scratch.clear();
-        self.scratch.extend_from_slice(&self.ring[..n]);
-        self.scratch.sort_unstable();
-        let at = |q: f64| self.scratch[((n - 1) as f64 * q).round() as usize];
-        (at(0.5), at(0.99))
-    }
-}
-
 /// Which controller vsj-io obeys, and which others are ready to take over.
 #[derive(Debug, Clone, Default)]
 struct Arbiter {
@@ -335,12 +420,33 @@ struct Bridge {
     converter: SampleConverter,
     deadline: Duration,
     sensors: Publisher<SensorSample>,
+    /// The latest sample is published but its waiters are not woken yet.
+    notify_pending: bool,
+
     status: Publisher<IoStatus>,
     timing: Publisher<CycleTiming>,
     /// This cycle's timing record (rx set on arrival, tx after the write).
     cycle: CycleTiming,
     torque: Subscriber<TorqueCommand>,
     waiter: Waiter,
+    /// Waits for the sensor frames.
+    frame_wait: CycleWaiter,
+    /// Waits for the controller's command, up to the deadline.
+    command_wait: CycleWaiter,
+    /// How long after the sample's publication the commands caught by polling came
+    /// (their 99th percentile), ns.
+    answer_time: vsj_bus::wait::cadence::QuantileTracker,
+    /// When this cycle's sample was published, ns.
+    cycle_published_ns: u64,
+    /// Answers in a row found only after vsj-io stopped polling.
+    slow_answers: u64,
+    warned_slow_answers: bool,
+    /// The last frame's (seq, rig time us), for the frame cadence.
+    last_frame: Option<(u32, u64)>,
+    /// Raises vsj-io over a controller that keeps its core past a cycle.
+    guard: Option<crate::guard::DeadlineGuard>,
+    /// When the guard last had to step in (for a rate-limited warning).
+    last_boost_warning: Option<Instant>,
     activate: ActivateServer,
     health: HealthReporter,
     decoder: vsj_wire::Decoder,
@@ -350,7 +456,8 @@ struct Bridge {
     hold: Hold,
     arbiter: Arbiter,
     applied: (f64, f64),
-    latencies: Latencies,
+    /// Frame in -> command out over the last 1-2 s (fixed memory, no sorting).
+    latencies: vsj_stats::Windowed,
     summary: IoSummary,
     cycles: u64,
     port_state: PortState,
@@ -361,7 +468,8 @@ struct Bridge {
 
 impl Bridge {
     fn publish_status(&mut self) {
-        let (p50, p99) = self.latencies.percentiles();
+        let recent = self.latencies.recent();
+        let (p50, p99) = (recent.quantile_ns(0.5), recent.quantile_ns(0.99));
         let c = self.decoder.counters();
         let st = IoStatus {
             stamp_ns: monotonic_ns(),
@@ -391,6 +499,7 @@ impl Bridge {
         let dt = now.duration_since(t0).as_secs_f64();
         if dt >= 1.0 {
             self.rate = (now, self.summary.frames, (self.summary.frames - n0) as f64 / dt);
+            self.latencies.rotate();
         }
         if now.duration_since(self.last_status) >= Duration::from_millis(100) {
             self.publish_status();
@@ -413,47 +522,79 @@ impl Bridge {
         s
     }
 
-    /// Wait until the deadline for the active controller's command answering `seq`.
-    fn await_command(&mut self, seq: u64, mut deadline: Instant) -> Option<TorqueCommand> {
+    /// Wait until the deadline (`monotonic_ns()`) for the active controller's command
+    /// answering `seq`: polled (`hybrid`, `spin`) or slept on (`event`).
+    fn await_command(&mut self, seq: u64, mut deadline_ns: u64) -> Option<TorqueCommand> {
+        let mut source = Commands {
+            torque: &self.torque,
+            waiter: &mut self.waiter,
+            arbiter: &mut self.arbiter,
+            seq,
+            own_work_ns: 0,
+        };
+        // The sample is published but nobody is woken yet. A controller that polls on
+        // this core gets it now (the yield hands it the core), and answers before the
+        // wake-ups of the event-driven subscribers (one system call each, and on a slow
+        // host a wake-up of another core each) are paid; a controller that sleeps gets
+        // its wake-up right after.
+        std::thread::yield_now();
+        let early = source.take().ok().flatten();
+        if early.is_some() {
+            self.answer_time
+                .observe(monotonic_ns().saturating_sub(self.cycle_published_ns));
+        }
+        if early.is_some() || source.arbiter.active == 0 {
+            // The notification goes out after the command frame (`after_cycle`).
+            return early;
+        }
+        self.notify_pending = false;
+        if let Err(e) = self.sensors.notify() {
+            tracing::debug!("sensor notify failed: {e}");
+        }
+        // Poll only as long as answers usually take: a controller that cannot run while
+        // vsj-io polls (time-shared beside a real-time vsj-io on its core) then still
+        // gets the core, and its answer wakes vsj-io.
+        let poll_for = Duration::from_nanos(
+            (2 * self.answer_time.value_ns() + ANSWER_MARGIN_NS).clamp(MIN_ANSWER_POLL_NS, u64::MAX),
+        );
         loop {
-            let t_drain = Instant::now();
-            let mut got = None;
-            let active = self.arbiter.active;
-            let mut standby = [(0u64, 0u64); 8];
-            let mut n_standby = 0;
-            let drained = self.torque.drain(|c| {
-                if c.controller_id == active && active != 0 {
-                    if c.seq == seq {
-                        got = Some(c);
+            match self.command_wait.wait_until_polling(&mut source, poll_for, deadline_ns) {
+                Ok(Waited::Item(c, arrival)) => {
+                    if arrival.caught == vsj_bus::Caught::Polling {
+                        self.answer_time
+                            .observe(arrival.at_ns.saturating_sub(self.cycle_published_ns));
+                        self.slow_answers = 0;
+                    } else {
+                        self.note_slow_answer();
                     }
-                } else if n_standby < standby.len() {
-                    standby[n_standby] = (c.controller_id, c.seq);
-                    n_standby += 1;
+                    return Some(c);
                 }
-            });
-            if let Err(e) = drained {
-                tracing::warn!("torque receive failed: {e}");
-            }
-            for &(id, s) in &standby[..n_standby] {
-                self.arbiter.note_standby(id, s);
-            }
-            // As for the publish: connecting a new controller's publisher is our work.
-            deadline += t_drain.elapsed().saturating_sub(HOUSEKEEPING_ALLOWANCE);
-            if got.is_some() {
-                return got;
-            }
-            let now = Instant::now();
-            if active == 0 || now >= deadline {
-                return None;
-            }
-            match self.waiter.wait(deadline - now) {
-                Ok(WaitOutcome::Interrupted) => return None,
-                Ok(_) => {}
+                // As for the publish: connecting a new controller's publisher is our work.
+                Ok(Waited::Timeout) if source.own_work_ns > 0 => {
+                    deadline_ns += std::mem::take(&mut source.own_work_ns);
+                }
+                Ok(Waited::Timeout | Waited::Interrupted) => return None,
                 Err(e) => {
                     tracing::warn!("waiting for the controller failed: {e}");
                     return None;
                 }
             }
+        }
+    }
+
+    /// An answer that came only after vsj-io stopped polling for it. Many in a row mean
+    /// the controller cannot run while vsj-io polls: say so, once.
+    fn note_slow_answer(&mut self) {
+        self.slow_answers += 1;
+        if self.slow_answers == SLOW_ANSWERS_WARNING && !self.warned_slow_answers {
+            self.warned_slow_answers = true;
+            tracing::warn!(
+                "controller {}: its last {SLOW_ANSWERS_WARNING} commands came only after vsj-io stopped polling for \
+                 them: it seems unable to run while vsj-io polls (a time-shared process on vsj-io's core?). Run it \
+                 at vsj-io's real-time priority (vsj-bus's ControllerNode takes VSJ_REALTIME_PRIORITY), on another \
+                 core, or give vsj-io `wait = \"event\"`",
+                self.arbiter.active
+            );
         }
     }
 
@@ -500,27 +641,36 @@ impl Bridge {
     }
 
     /// Handle one sensor frame; returns the command frame bytes to send.
-    fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64, rx: Instant) -> usize {
+    fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> usize {
         let sample = self.make_sample(header, body, host_rx_ns);
-        let t_publish = Instant::now();
-        if let Err(e) = self.sensors.publish_and_notify(sample) {
-            tracing::warn!("sensor publish failed: {e}");
+        let t_publish = monotonic_ns();
+        match self.sensors.publish(sample) {
+            Ok(_) => self.notify_pending = true,
+            Err(e) => tracing::warn!("sensor publish failed: {e}"),
         }
+        let published_ns = monotonic_ns();
+        self.cycle_published_ns = published_ns;
         // The deadline bounds the controller's lateness, not vsj-io's own bus work: when
         // iceoryx2 connected a new subscriber inside this publish (a tool or a controller
         // that just started), the time it took is added to the deadline.
-        let own_work = t_publish.elapsed().saturating_sub(HOUSEKEEPING_ALLOWANCE);
+        let own_work = (published_ns - t_publish).saturating_sub(HOUSEKEEPING_ALLOWANCE_NS);
         self.summary.frames += 1;
         self.cycles += 1;
         let disarmed = body.status.contains(StatusFlags::DISARMED);
         let cmd = if self.stopping.is_some() || disarmed {
             None
         } else {
-            self.await_command(sample.seq, rx + self.deadline + own_work)
+            let deadline_ns = u64::try_from(self.deadline.as_nanos()).unwrap_or(u64::MAX);
+            self.await_command(
+                sample.seq,
+                host_rx_ns.saturating_add(deadline_ns).saturating_add(own_work),
+            )
         };
         self.cycle = CycleTiming {
             seq: sample.seq,
             rx_ns: host_rx_ns,
+            published_ns,
+            command_ns: if cmd.is_some() { monotonic_ns() } else { 0 },
             ..CycleTiming::default()
         };
         let (ta, tb) = match cmd {
@@ -590,6 +740,33 @@ impl Bridge {
     /// iceoryx2 connect new subscribers and publishers now rather than inside the next
     /// cycle's critical path (a process that just started, e.g. a swapped-in controller).
     fn after_cycle(&mut self) {
+        if let Some(g) = &self.guard {
+            if g.settle() {
+                tracing::debug!("cycle {}: the deadline guard had raised vsj-io", self.cycle.seq);
+                if self
+                    .last_boost_warning
+                    .is_none_or(|t| t.elapsed() >= Duration::from_secs(10))
+                {
+                    tracing::info!(
+                        "cycle {}: a cycle was overdue by more than two periods (a late frame, a stalled host, or \
+                         a controller keeping vsj-io's core); the deadline guard raised vsj-io over the \
+                         controller for it ({} times since start)",
+                        self.cycle.seq,
+                        g.boosts()
+                    );
+                    self.last_boost_warning = Some(Instant::now());
+                }
+            }
+            // The next cycle should be done within two periods and a deadline.
+            let period = self.frame_wait.period_ns();
+            let deadline = u64::try_from(self.deadline.as_nanos()).unwrap_or(u64::MAX);
+            g.expect_by(monotonic_ns().saturating_add(2 * period).saturating_add(deadline));
+        }
+        if std::mem::take(&mut self.notify_pending)
+            && let Err(e) = self.sensors.notify()
+        {
+            tracing::debug!("sensor notify failed: {e}");
+        }
         self.serve_activations(self.cycle.seq);
         if let Err(e) = self.sensors.update_connections() {
             tracing::debug!("sensor connections: {e}");
@@ -603,16 +780,46 @@ impl Bridge {
         self.decoder.reset();
         self.converter.reset();
         self.hold.active = false;
+        self.frame_wait.reset();
+        self.last_frame = None;
+    }
+
+    /// Tells the frame waiter when the newest frame of a read came, how many rig periods
+    /// after the previous one, and the period on the rig's clock.
+    fn note_frame_arrival(&mut self, header: &Header, arrival: Arrival) {
+        let slots = match self.last_frame {
+            Some((seq, t_us)) => {
+                let slots = u64::from(header.seq.wrapping_sub(seq));
+                if slots > 0 && slots < 1_000 && header.time_us > t_us {
+                    let per_slot = (header.time_us - t_us) / slots;
+                    if (1..=100_000).contains(&per_slot) {
+                        self.frame_wait.set_period(Duration::from_micros(per_slot));
+                    }
+                    slots
+                } else {
+                    // A restarted rig: start the cadence anew.
+                    self.frame_wait.reset();
+                    1
+                }
+            }
+            None => 1,
+        };
+        self.frame_wait.arrived(arrival, slots);
+        self.last_frame = Some((header.seq, header.time_us));
     }
 }
 
 /// Open the port, or explain why not.
+/// The port's reads never block: vsj-io sleeps on its descriptor (or polls it) itself.
 fn open_port(path: &PathBuf, baud: u32) -> std::io::Result<SerialPort> {
     let mut port = SerialPort::open(path, baud)?;
-    port.set_read_timeout(Duration::from_millis(20))?;
+    port.set_read_timeout(Duration::ZERO)?;
     port.set_write_timeout(Duration::from_millis(5))?;
     Ok(port)
 }
+
+/// How long a frame wait lasts before vsj-io publishes its status and health anyway.
+const IDLE_TICK: Duration = Duration::from_millis(20);
 
 /// Run vsj-io until SIGINT/SIGTERM.
 pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
@@ -627,11 +834,22 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         cal: opts.rig.calibration,
         deadline: Duration::from_micros(u64::from(opts.deadline_us.unwrap_or(opts.rig.io.command_deadline_us))),
         sensors: bus.publisher::<SensorSample>()?,
+        notify_pending: false,
+
         status: bus.publisher::<IoStatus>()?,
         timing: bus.publisher::<CycleTiming>()?,
         cycle: CycleTiming::default(),
         torque,
         waiter,
+        frame_wait: CycleWaiter::new(opts.wait, NOMINAL_PERIOD),
+        command_wait: CycleWaiter::new(opts.wait, NOMINAL_PERIOD),
+        answer_time: vsj_bus::wait::cadence::QuantileTracker::new(0.99, 30_000, 1_000, 1_000, 10_000_000),
+        cycle_published_ns: 0,
+        slow_answers: 0,
+        warned_slow_answers: false,
+        last_frame: None,
+        guard: crate::guard::DeadlineGuard::start(),
+        last_boost_warning: None,
         activate: bus.activate_server()?,
         health: HealthReporter::new(&bus, "vsj-io", Health::STARTING)?,
         decoder: vsj_wire::Decoder::new(),
@@ -642,7 +860,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         hold: Hold::default(),
         arbiter: Arbiter::default(),
         applied: (0.0, 0.0),
-        latencies: Latencies::new(4096),
+        latencies: vsj_stats::Windowed::default(),
         summary: IoSummary::default(),
         cycles: 0,
         port_state: PortState::Reconnecting,
@@ -653,13 +871,13 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         rig: opts.rig,
     };
     tracing::info!(
-        "vsj-io: instance {}, port {} ({})",
+        "vsj-io: instance {}, port {} ({}), waits for frames and commands by {}",
         b.instance,
         port_name,
-        path.display()
+        path.display(),
+        opts.wait.mode
     );
     let mut backoff = Backoff::new();
-    let mut buf = [0u8; 512];
     'outer: loop {
         // (Re)connect.
         let port = loop {
@@ -689,12 +907,16 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         tracing::info!("port {} open", path.display());
         b.publish_status();
         let mut last_frame = Instant::now();
+        let port_fd = vsj_bus::wait::pollfd(port.as_raw_fd());
         loop {
             if bus.shutdown_requested() && b.stopping.is_none() {
                 // Shutdown order: controllers are stopped first; vsj-io holds, then sends
                 // a few disable commands so the rig switches the motors off.
                 tracing::info!("stopping: disabling the motors");
                 b.stopping = Some(3);
+                // Go on reading frames to answer them with disables.
+                b.frame_wait.set_stop_on_shutdown(false);
+                b.command_wait.set_stop_on_shutdown(false);
             }
             if b.stopping == Some(0) {
                 break 'outer;
@@ -702,13 +924,25 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
             if b.stopping.is_some() && last_frame.elapsed() > Duration::from_millis(200) {
                 break 'outer;
             }
-            let n = match port.read(&mut buf) {
-                Ok(0) => {
-                    tracing::warn!("port {} closed by the rig", path.display());
-                    break;
-                }
-                Ok(n) => n,
-                Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
+            let mut frames = std::mem::take(&mut b.frames);
+            frames.clear();
+            let waited = {
+                let mut source = PortFrames {
+                    port: &port,
+                    decoder: &mut b.decoder,
+                    frames: &mut frames,
+                    fds: [port_fd],
+                    buf: [0; 512],
+                };
+                b.frame_wait.wait(&mut source, IDLE_TICK)
+            };
+            let arrival = match waited {
+                Ok(Waited::Item((), arrival)) => arrival,
+                Ok(Waited::Timeout | Waited::Interrupted) => {
+                    if let Some(g) = &b.guard {
+                        g.idle();
+                    }
+                    b.frames = frames;
                     b.maybe_publish_status();
                     b.health.tick();
                     if last_frame.elapsed() > Duration::from_millis(500) && b.summary.frames > 0 {
@@ -716,45 +950,48 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     }
                     continue;
                 }
-                // A signal (SIGTERM: the shutdown above disables the motors first).
-                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => {
+                    b.frames = frames;
                     tracing::warn!("port {} lost: {e}", path.display());
                     break;
                 }
             };
-            let rx = Instant::now();
-            let rx_ns = monotonic_ns();
-            let bytes = buf.get(..n).unwrap_or(&[]);
-            let frames = &mut b.frames;
-            frames.clear();
-            b.decoder.push(bytes, |f| frames.push(f));
-            let frames = std::mem::take(&mut b.frames);
+            let rx_ns = arrival.at_ns;
+            last_frame = Instant::now();
             let mut write_failed = false;
+            let mut newest = None;
             for f in &frames {
                 if let Frame::Sensor { header, body } = f {
-                    last_frame = rx;
-                    let len = b.on_sensor(header, body, rx_ns, rx);
+                    newest = Some(*header);
+                    let len = b.on_sensor(header, body, rx_ns);
+                    b.cycle.encoded_ns = monotonic_ns();
                     if let Err(e) = port.write_all(b.out.get(..len).unwrap_or(&[])) {
                         tracing::warn!("write to {} failed: {e}", path.display());
                         write_failed = true;
                         break;
                     }
                     let tx_ns = monotonic_ns();
-                    b.latencies.push(tx_ns.saturating_sub(rx_ns));
+                    b.latencies.record_ns(tx_ns.saturating_sub(rx_ns));
                     b.cycle.tx_ns = tx_ns;
                     if let Err(e) = b.timing.publish(b.cycle) {
                         tracing::debug!("cycle timing publish failed: {e}");
                     }
                     b.after_cycle();
+                    b.health.set_wait(b.frame_wait.report());
                     b.health.cycle();
                 }
+            }
+            if let Some(h) = newest {
+                b.note_frame_arrival(&h, arrival);
             }
             b.frames = frames;
             b.maybe_publish_status();
             if write_failed {
                 break;
             }
+        }
+        if let Some(g) = &b.guard {
+            g.idle();
         }
         // The port is gone: safe state. Nothing can reach the rig; its watchdog disarms
         // it. Forget the hold target: positions will be re-read after reconnecting.
@@ -767,8 +1004,18 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
     }
     b.health.set_state(Health::STOPPING);
     b.publish_status();
+    tracing::info!(
+        "frame waits ({}): {}; command waits: {}; deadline guard raised vsj-io {} times",
+        b.frame_wait.policy().mode,
+        b.frame_wait.stats(),
+        b.command_wait.stats(),
+        b.guard.as_ref().map_or(0, crate::guard::DeadlineGuard::boosts)
+    );
     Ok(b.summary)
 }
+
+/// The frame period assumed until the rig's clock tells the real one.
+const NOMINAL_PERIOD: Duration = Duration::from_millis(1);
 
 #[cfg(test)]
 mod tests {
@@ -794,17 +1041,6 @@ mod tests {
         let s = j.strings.state(560.0, 0.05);
         let t = load_torque_from_force(&j, s.force, 560.0, 0.05);
         assert!((t - s.torque).abs() < 1e-12);
-    }
-
-    #[test]
-    fn latency_percentiles() {
-        let mut l = Latencies::new(100);
-        for k in 1..=100 {
-            l.push(k);
-        }
-        assert_eq!(l.percentiles(), (51, 99));
-        l.push(1000);
-        assert_eq!(l.percentiles().1, 100);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod estimator;
+pub mod guard;
 pub mod health;
 pub mod inverter;
 pub mod io;

@@ -11,22 +11,25 @@
 //!   order, at arrival + their own transmission time (`advance_to` then
 //!   `receive_command`), before any frame sampled later. The physics therefore does not
 //!   depend on when this process happens to run, only the send times jitter.
-//! - **No bursts.** A loop that wakes more than [`MAX_LATE_PERIODS`] periods late skips
-//!   the missed slots (`overruns`); the physics still advances to the current time.
+//! - **The rig clock is kept.** Frame `k` always carries rig time `k * period` and seq
+//!   `k`. A loop that wakes late sends the frames it owes back to back, each with its
+//!   own time; it never stretches the period. Only a stall of more than
+//!   [`MAX_CATCH_UP`] skips slots (`overruns`, a gap in seq that vsj-io counts).
 //! - **No host** (every slave fd closed: the master reads EIO): nothing is written, the
 //!   rig keeps simulating, and frames flow again as soon as a host opens the slave.
 //!   A write that cannot complete within [`WRITE_TIMEOUT`] drops the frame; the loop is
 //!   never blocked longer than that.
 //!
 //! # Threads and timing
-//! serial2's read timeout has millisecond resolution (`as_millis()`; a sub-millisecond
-//! timeout becomes a zero-timeout poll, i.e. a busy spin), so it cannot be the sleep of a
-//! 1 ms loop. Instead a **reader thread** blocks in `read` on a clone of the master (20 ms
-//! timeout, to notice a stop request), stamps each chunk with the rig clock the moment it
-//! arrives, decodes it and queues the events; the **main thread** sleeps until the next
-//! frame's send time ([`Bus::sleep`], which also returns on SIGINT/SIGTERM) with 1 ns
-//! timer slack, drains the queue and does the frame. At 1 kHz that is about two wake-ups
-//! per millisecond (one per frame, one per command), and no spinning.
+//! A **reader thread** sleeps on the master's descriptor
+//! ([`vsj_bus::wait::wait_readable`], 20 ms at a time to notice a stop request), reads
+//! without blocking, stamps each chunk with the rig clock the moment it has it, decodes
+//! it and queues the events. The **main thread** waits until the next frame's send time
+//! with a [`Pacer`] by the process's wait policy (`VSJ_WAIT`; `hybrid` by default: it
+//! sleeps until shortly before the send time and polls the clock for the rest, so the
+//! frames leave on time as a firmware timer's would), with 1 ns timer slack, drains the
+//! queue and does the frame. The main thread never polls the line: after a frame it
+//! sleeps, leaving its core to the kernel worker that moves the bytes through the pty.
 
 use std::collections::VecDeque;
 use std::fmt;
@@ -37,21 +40,21 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serial2::SerialPort;
 use tracing::{debug, error, info, warn};
-use vsj_bus::{Bus, ExternalTorque, Health, Instance, OpenError, PortError, SimTruth, WaitOutcome};
+use vsj_bus::{Bus, ExternalTorque, Health, Instance, OpenError, Pacer, PortError, SimTruth, WaitPolicy, monotonic_ns};
 use vsj_model::RigParams;
 use vsj_sim::{Rig, SimConfig, Truth};
 use vsj_wire::{COMMAND_FRAME_LEN, CommandFrame, DecodeError, Decoder, Frame, Header, SENSOR_FRAME_LEN};
 
 use crate::health::HealthReporter;
 
-/// A frame handed over more than this many periods after its send time is not sent
-/// late: its slot and the missed ones are skipped (`overruns`), so the host never gets a
-/// catch-up burst.
-pub const MAX_LATE_PERIODS: u64 = 3;
+/// The longest stall the simulator makes up for by sending the frames it owes back to
+/// back; after a longer one (the process was stopped) it skips to the present and counts
+/// the skipped slots as `overruns`.
+pub const MAX_CATCH_UP: Duration = Duration::from_millis(500);
 
 /// How long a write may wait for room in the pty before the frame is dropped.
 pub const WRITE_TIMEOUT: Duration = Duration::from_millis(2);
@@ -81,6 +84,8 @@ pub struct RigSimOptions {
     pub link: PathBuf,
     /// Overrides `sim.faults.corrupt_probability` when set.
     pub corrupt_probability: Option<f64>,
+    /// How the main thread waits for each frame's send time.
+    pub wait: WaitPolicy,
 }
 
 impl RigSimOptions {
@@ -93,6 +98,7 @@ impl RigSimOptions {
             rig,
             sim,
             corrupt_probability: None,
+            wait: WaitPolicy::default(),
         }
     }
 }
@@ -109,8 +115,11 @@ pub struct RigSimSummary {
     pub dropped_frames: u64,
     /// Frames sampled while no host had the pty open (not written).
     pub frames_without_host: u64,
-    /// Frame slots skipped because the loop woke too late ([`MAX_LATE_PERIODS`]).
+    /// Frame slots skipped because the loop stalled for longer than [`MAX_CATCH_UP`].
     pub overruns: u64,
+    /// Frames sent after their send time because the loop woke late (made up for by
+    /// sending back to back; their rig times are exact).
+    pub late_frames: u64,
     /// Sensor frames corrupted on purpose (fault injection).
     pub corrupted_frames: u64,
     /// Valid command frames handed to the firmware (it refuses enables while disarmed).
@@ -129,13 +138,14 @@ impl fmt::Display for RigSimSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} overruns, \
+            "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} late, {} overruns, \
              {} corrupted; {} commands applied, {} rx errors, {} echoes ignored; {} host connects",
             self.rig_time_us as f64 * 1e-6,
             self.frames_sampled,
             self.frames_sent,
             self.dropped_frames,
             self.frames_without_host,
+            self.late_frames,
             self.overruns,
             self.corrupted_frames,
             self.commands_applied,
@@ -224,6 +234,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         mut sim,
         link,
         corrupt_probability,
+        wait,
     } = opts;
     if let Some(p) = corrupt_probability {
         if !(0.0..=1.0).contains(&p) {
@@ -233,7 +244,9 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     }
     let timing = Timing::new(rig_params.serial.baud, sim.timing.frame_rate_hz)?;
 
-    let slack = tighten_timer_slack();
+    // 1 ns timer slack for this thread and the ones it starts (default 50 us), so
+    // sleeps end close to their deadline.
+    let slack = vsj_rt::set_timer_slack_ns(1).is_ok();
     let (mut master, slave) = SerialPort::pair().map_err(|source| RigSimError::Pty {
         what: "creating the pty pair",
         source,
@@ -256,7 +269,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         source,
     })?;
     reader_port
-        .set_read_timeout(READ_TIMEOUT)
+        .set_read_timeout(Duration::ZERO)
         .map_err(|source| RigSimError::Pty {
             what: "setting the read timeout",
             source,
@@ -272,7 +285,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     info!(
         instance = %instance,
         "rig simulator on {} (link {}): {} Hz frames, {} baud ({} us per sensor frame, {} us per command), \
-         corrupt probability {}{}",
+         corrupt probability {}{}, paced by {}",
         slave_path.display(),
         link.display(),
         sim.timing.frame_rate_hz,
@@ -281,6 +294,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         timing.command_tx_us,
         sim.faults.corrupt_probability,
         if slack { "" } else { " (timer slack unchanged)" },
+        wait.mode,
     );
 
     let rig = Rig::new(&rig_params, &sim);
@@ -304,6 +318,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     };
 
     let mut sim_loop = SimLoop {
+        pacer: Pacer::new(wait, Duration::from_micros(timing.period_us)),
         rig,
         timing,
         clock,
@@ -334,27 +349,27 @@ fn announce(slave: &Path, link: &Path) {
     }
 }
 
-/// Asks the kernel for 1 ns timer slack for this thread and the threads it starts
-/// (default 50 us), so sleeps end close to their deadline. Returns whether it worked.
-#[allow(unsafe_code)]
-fn tighten_timer_slack() -> bool {
-    let slack_ns: libc::c_ulong = 1;
-    // SAFETY: PR_SET_TIMERSLACK takes one integer argument by value and touches no
-    // memory of this process; it only changes the calling thread's timer slack.
-    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, slack_ns) == 0 }
-}
-
-/// Microseconds since start on a monotonic clock: the rig's clock.
+/// Microseconds since start on the monotonic clock: the rig's clock.
 #[derive(Debug, Clone, Copy)]
-struct RigClock(Instant);
+struct RigClock {
+    /// `monotonic_ns()` at rig time 0.
+    origin_ns: u64,
+}
 
 impl RigClock {
     fn start() -> RigClock {
-        RigClock(Instant::now())
+        RigClock {
+            origin_ns: monotonic_ns(),
+        }
     }
 
     fn now_us(self) -> u64 {
-        u64::try_from(self.0.elapsed().as_micros()).unwrap_or(u64::MAX)
+        monotonic_ns().saturating_sub(self.origin_ns) / 1_000
+    }
+
+    /// The host time (`monotonic_ns()`) of rig time `t_us`.
+    fn host_ns(self, t_us: u64) -> u64 {
+        self.origin_ns.saturating_add(t_us.saturating_mul(1_000))
     }
 }
 
@@ -445,7 +460,22 @@ impl ReaderCtx {
         let mut decoder = Decoder::new();
         let mut buf = [0u8; 512];
         let mut last_error: Option<ErrorKind> = None;
+        let fd = self.port.as_raw_fd();
         while !self.stop.load(Ordering::Relaxed) {
+            match vsj_bus::wait::wait_readable(fd, READ_TIMEOUT) {
+                // A host holds the slave open, it is just quiet (with none, the master
+                // is readable and the read fails with EIO).
+                Ok(false) => {
+                    self.host.store(true, Ordering::Relaxed);
+                    continue;
+                }
+                Ok(true) => {}
+                Err(e) => {
+                    warn!("waiting on the pty: {e}");
+                    std::thread::sleep(NO_HOST_RETRY);
+                    continue;
+                }
+            }
             match self.port.read(&mut buf) {
                 Ok(0) => self.no_host(&mut decoder),
                 Ok(n) => {
@@ -494,6 +524,7 @@ impl ReaderCtx {
 
 /// The main thread's state.
 struct SimLoop {
+    pacer: Pacer,
     rig: Rig,
     timing: Timing,
     clock: RigClock,
@@ -520,29 +551,36 @@ impl SimLoop {
         health: &mut HealthReporter,
     ) {
         let mut k: u64 = 0;
+        let max_behind = (u64::try_from(MAX_CATCH_UP.as_micros()).unwrap_or(u64::MAX) / self.timing.period_us).max(1);
         loop {
-            // Sleep until slot k's send time.
-            let mut slept = false;
-            let mut now = self.clock.now_us();
-            while now < self.timing.send_time(k) {
-                if bus.sleep(Duration::from_micros(self.timing.send_time(k) - now)) == WaitOutcome::Interrupted {
-                    return;
+            // Wait until slot k's send time (at once if the loop is behind).
+            match self.pacer.sleep_until(self.clock.host_ns(self.timing.send_time(k))) {
+                Ok(true) => {}
+                Ok(false) => return,
+                Err(e) => {
+                    warn!("pacing: {e}");
+                    if bus.sleep(Duration::from_micros(self.timing.period_us)) == vsj_bus::WaitOutcome::Interrupted {
+                        return;
+                    }
                 }
-                slept = true;
-                now = self.clock.now_us();
             }
-            if !slept && bus.shutdown_requested() {
+            if bus.shutdown_requested() {
                 return;
             }
-            let late = now - self.timing.send_time(k);
-            if late > MAX_LATE_PERIODS * self.timing.period_us {
-                let newest = self.timing.slot_at(now);
+            let now = self.clock.now_us();
+            let newest = self.timing.slot_at(now);
+            if newest > k + max_behind {
                 debug!(
-                    "woke {late} us late: skipping {} frame slots ({k}..{newest})",
+                    "stalled {} us: skipping {} frame slots ({k}..{newest})",
+                    now - self.timing.send_time(k),
                     newest - k
                 );
                 self.summary.overruns += newest - k;
+                self.rig.skip_frames(newest - k);
                 k = newest;
+            } else if newest > k {
+                // Late: this frame and the ones owed go out back to back.
+                self.summary.late_frames += 1;
             }
             self.drain_rx();
             let frame_time = self.timing.frame_time(k);
@@ -553,10 +591,13 @@ impl SimLoop {
             }
             let (header, body) = self.rig.sample();
             self.summary.frames_sampled += 1;
-            if let Err(e) = truth_pub.publish(sim_truth(header.seq, &self.rig.truth())) {
+            let sent = self.send_frame(&header, &body);
+            let mut truth = sim_truth(header.seq, &self.rig.truth());
+            truth.sent_ns = if sent { monotonic_ns() } else { 0 };
+            if let Err(e) = truth_pub.publish(truth) {
                 debug!("sim-truth publish failed: {e}");
             }
-            self.send_frame(&header, &body);
+            health.set_wait(self.pacer.report());
             health.cycle();
             k += 1;
         }
@@ -591,15 +632,16 @@ impl SimLoop {
         }
     }
 
-    /// Encodes, maybe corrupts, and writes one sensor frame (if a host is there).
-    fn send_frame(&mut self, header: &Header, body: &vsj_wire::SensorFrame) {
+    /// Encodes, maybe corrupts, and writes one sensor frame (if a host is there); returns
+    /// whether it went out whole.
+    fn send_frame(&mut self, header: &Header, body: &vsj_wire::SensorFrame) -> bool {
         let mut buf = [0u8; SENSOR_FRAME_LEN + 1];
         let (lead, frame) = buf.split_at_mut(1);
         let len = match vsj_wire::encode_sensor(header, body, frame) {
             Ok(n) => n,
             Err(e) => {
                 error!("cannot encode sensor frame {}: {e}", header.seq);
-                return;
+                return false;
             }
         };
         if self.rig.corrupt_next() {
@@ -622,7 +664,7 @@ impl SimLoop {
         }
         if !host {
             self.summary.frames_without_host += 1;
-            return;
+            return false;
         }
         lead[0] = 0;
         let out = if self.need_delimiter {
@@ -640,6 +682,7 @@ impl SimLoop {
                     self.set_write_timeout(WRITE_TIMEOUT);
                     debug!("pty writable again");
                 }
+                true
             }
             Err((written, e)) => {
                 self.summary.dropped_frames += 1;
@@ -659,6 +702,7 @@ impl SimLoop {
                 } else {
                     warn!("writing sensor frame {}: {e}", header.seq);
                 }
+                false
             }
         }
     }
@@ -692,6 +736,7 @@ impl SimLoop {
             error!("the serial reader thread panicked");
         }
         self.summary.rig_time_us = self.rig.now_us();
+        info!("frame pacing: {}", self.pacer.stats());
         self.summary
     }
 }
@@ -708,6 +753,7 @@ fn sim_truth(seq: u32, t: &Truth) -> SimTruth {
     SimTruth {
         seq: u64::from(seq),
         rig_time_us: t.time_us,
+        sent_ns: 0,
         theta_j: t.state.theta_j,
         omega_j: t.state.omega_j,
         stiffness: t.stiffness,

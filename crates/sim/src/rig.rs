@@ -109,11 +109,12 @@ impl Rig {
         }
     }
 
-    /// Integrate the plant in fixed steps up to `t_us` (no-op if `t_us` is not ahead),
-    /// running the firmware watchdog every step.
+    /// Integrate the plant up to exactly `t_us` (no-op if `t_us` is not ahead): fixed
+    /// steps, and a shorter last one to land on `t_us`, running the firmware watchdog
+    /// every step. The rig clock is then `t_us`, whatever the step.
     pub fn advance_to(&mut self, t_us: u64) {
-        let dt = self.dt_us as f64 * 1e-6;
-        while self.now_us + self.dt_us <= t_us {
+        while self.now_us < t_us {
+            let step_us = self.dt_us.min(t_us - self.now_us);
             self.firmware.tick(self.now_us);
             let (ta, tb) = self.firmware.applied_torques();
             let u = PlantInput {
@@ -121,10 +122,16 @@ impl Rig {
                 tau_b: tb,
                 tau_e: self.tau_e,
             };
-            self.state = self.plant.step_rk4(&self.state, &u, dt);
-            self.now_us += self.dt_us;
+            self.state = self.plant.step_rk4(&self.state, &u, step_us as f64 * 1e-6);
+            self.now_us += step_us;
         }
         self.firmware.tick(self.now_us);
+    }
+
+    /// Skips `n` frame numbers: the frames of slots the simulator could not sample (it
+    /// stalled), so the next frame's seq still counts slots.
+    pub fn skip_frames(&mut self, n: u64) {
+        self.frame_seq = self.frame_seq.wrapping_add(u32::try_from(n % (1 << 32)).unwrap_or(0));
     }
 
     /// A command frame arrived now (its bytes fully received).
