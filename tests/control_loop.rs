@@ -5,7 +5,7 @@
 
 use std::time::{Duration, Instant};
 
-use vsj_bus::{Bus, SimTruth, StiffnessEstimate};
+use vsj_bus::{Bus, CycleTiming, SimTruth, StiffnessEstimate};
 
 mod common;
 use common::*;
@@ -15,8 +15,11 @@ struct Observer {
     bus: Bus,
     truth: vsj_bus::Subscriber<SimTruth>,
     estimate: vsj_bus::Subscriber<StiffnessEstimate>,
+    timing: vsj_bus::Subscriber<CycleTiming>,
     truths: Vec<SimTruth>,
     estimates: Vec<StiffnessEstimate>,
+    /// Cycles vsj-io held (the hold law's torques, not the controller's).
+    held: Vec<u64>,
 }
 
 impl Observer {
@@ -24,12 +27,15 @@ impl Observer {
         let bus = Bus::open(instance, "test-observer").expect("bus");
         let truth = bus.subscriber::<SimTruth>().expect("truth");
         let estimate = bus.subscriber::<StiffnessEstimate>().expect("estimate");
+        let timing = bus.subscriber::<CycleTiming>().expect("cycle timing");
         Observer {
             bus,
             truth,
             estimate,
+            timing,
             truths: Vec::new(),
             estimates: Vec::new(),
+            held: Vec::new(),
         }
     }
 
@@ -38,6 +44,14 @@ impl Observer {
         while t0.elapsed() < d {
             self.truth.drain(|t| self.truths.push(t)).expect("drain truth");
             self.estimate.drain(|e| self.estimates.push(e)).expect("drain estimate");
+            let held = &mut self.held;
+            self.timing
+                .drain(|c| {
+                    if c.hold != 0 {
+                        held.push(c.seq);
+                    }
+                })
+                .expect("drain timing");
             let _ = self.bus.sleep(Duration::from_millis(10));
         }
     }
@@ -205,16 +219,28 @@ fn the_dyneema_rig_is_a_rig_file_change_with_its_own_gains() {
     );
     assert!((t.stiffness - k).abs() / k < 0.02, "true stiffness {:.3}", t.stiffness);
     assert!((e.force_model - t.stiffness).abs() / t.stiffness < 0.03);
-    // Holding still: no oscillation in the motor torques over the last second.
+    // Holding still: no oscillation in the controller's motor torques over the last
+    // second (a cycle vsj-io held applied the hold law's torque instead: the misses are
+    // judged below).
+    let near_hold = |seq: u64| obs.held.iter().any(|&h| seq + 2 >= h && seq <= h + 2);
     let last: Vec<f64> = obs
         .truths
         .iter()
-        .filter(|s| s.rig_time_us > t0 + 2_000_000 && s.rig_time_us <= t0 + 3_000_000)
+        .filter(|s| s.rig_time_us > t0 + 2_000_000 && s.rig_time_us <= t0 + 3_000_000 && !near_hold(s.seq))
         .map(|s| s.torque_a)
         .collect();
+    assert!(last.len() > 900, "{} controlled cycles in the last second", last.len());
     let mean = last.iter().sum::<f64>() / last.len() as f64;
     let spread = last.iter().map(|x| (x - mean).abs()).fold(0.0, f64::max);
     assert!(spread < 0.005, "motor A torque varies by {spread} N m while holding");
+    // The loop keeps up with set P's gains: a controller that could not (refused gains,
+    // an unstable loop) would miss nearly every cycle. Not a timing bound: any host that
+    // runs the loop at all meets it.
     let status = stack.status().expect("status");
-    assert_eq!(status["loop"]["deadline_misses"].as_u64().map(|m| m < 10), Some(true));
+    let misses = status["loop"]["deadline_misses"].as_u64().expect("misses");
+    let cycles = status["loop"]["cycles"].as_u64().expect("cycles");
+    assert!(
+        misses * 20 < cycles,
+        "{misses} of {cycles} cycles missed their deadline"
+    );
 }

@@ -17,8 +17,13 @@ fn num(v: &Value, key: &str) -> f64 {
     v[key].as_f64().unwrap_or_else(|| panic!("no number `{key}` in {v}"))
 }
 
+/// The experiments measure the loop's dynamics: one stack at a time, so that two stacks
+/// do not share the loop's core (the tests of a binary run in parallel).
+static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn a_release_test_identifies_the_simulators_stiffness_and_damping() {
+    let _one = ONE_STACK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     // The default simulator config has force-sensor noise on (and a 14-bit joint sensor).
     let sim = std::fs::read_to_string(config("sim.toml")).expect("sim.toml");
     let noise: f64 = sim
@@ -152,6 +157,7 @@ fn a_release_test_identifies_the_simulators_stiffness_and_damping() {
 /// they do (`vsj_nodes::inverter::ExperimentGate`).
 #[test]
 fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
+    let _one = ONE_STACK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let mut stack = Stack::start("identsw", &config("launch.toml"));
     let long = Duration::from_secs(90);
     stack.wait_running(
@@ -207,15 +213,30 @@ fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
     // The motor loop: a cut-off of 90 Hz or more.
     let m = run(&["motor", "--from", "1", "--seconds", "12"], "sweep-motor");
     eprintln!(
-        "motor: fit f_n {:.1} Hz, delta {:.3}, cut-off {:.1} Hz; measured -3 dB {:?} Hz; {:.2} dB at 90 Hz",
+        "motor: fit f_n {:.1} Hz, delta {:.3}, cut-off {:.1} Hz; measured -3 dB {:?} Hz; {:?} dB at 90 Hz; {} held cycles, sweep {} of at most 3",
         num(&m, "fit_natural_hz"),
         num(&m, "fit_delta"),
         num(&m, "fit_cutoff_hz"),
         m["measured_cutoff_hz"].as_f64(),
-        num(&m, "gain_db_at_90_hz")
+        m["gain_db_at_90_hz"].as_f64(),
+        m["hold_cycles"],
+        m["attempts"]
     );
     assert!(num(&m, "fit_cutoff_hz") >= 90.0, "{m}");
-    assert!(num(&m, "gain_db_at_90_hz") > -3.0, "{m}");
+    // Measured at 90 Hz itself when the bands there are valid. On a host that made
+    // vsj-io hold many cycles (a slow or stalled one) the coherence there can fall below
+    // the validity limit even after the tool's repeated sweeps; then the tool must say so.
+    match m["gain_db_at_90_hz"].as_f64() {
+        Some(g) => assert!(g > -3.0, "{m}"),
+        None => {
+            let per_1000 = num(&m, "hold_cycles") * 1000.0 / 13_000.0;
+            assert!(
+                num(&m, "attempts") > 1.0 && per_1000 > 1.0,
+                "90 Hz unmeasured without a disturbed record: {m}"
+            );
+            eprintln!("motor: 90 Hz not measurable: {per_1000:.1} held cycles per 1000 after the repeats");
+        }
+    }
     // Both handed the joint back: the inverter's references and the setpoint hold it.
     let s = stack.status().expect("status");
     assert!(

@@ -99,9 +99,11 @@ fn clean_line_has_no_sequence_gaps() {
         .map(|w| (w[0].seq, w[1].seq))
         .collect();
     assert!(gaps.is_empty(), "sequence gaps: {gaps:?}");
-    let span_s = (got[got.len() - 1].rig_time_us - got[0].rig_time_us) as f64 * 1e-6;
-    let rate = (got.len() - 1) as f64 / span_s;
-    assert!((rate - 1000.0).abs() < 1.0, "rate {rate} Hz on the rig clock");
+    // Frame k at exactly k ms of rig time (1 kHz): the rate on the rig clock is exact.
+    assert!(
+        got.iter().all(|s| s.rig_time_us == s.seq * 1_000),
+        "frames off the rig clock"
+    );
 }
 
 #[test]

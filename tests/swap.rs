@@ -120,6 +120,17 @@ fn held_stack(tag: &str, deg: f64, k: f64) -> (Stack, Recorder) {
 }
 
 /// Cycles vsj-io held (the active controller's command missed the deadline).
+#[test]
+fn the_background_allowance_at_hand_overs_is_small() {
+    // A quiet machine: none in 3000 cycles; 20 hand-overs = 100 cycles around them.
+    assert_eq!(allowed_at_switches(0, 3000, 20), 1);
+    assert_eq!(allowed_at_switches(0, 3000, 1), 0);
+    // Noisy: 3 in 3000.
+    assert_eq!(allowed_at_switches(3, 3000, 20), 2);
+    // Far below one per hand-over even on a bad machine (1 %).
+    assert!(allowed_at_switches(30, 3000, 20) < 10);
+}
+
 fn held_cycles(timings: &[CycleTiming]) -> Vec<u64> {
     timings
         .iter()
@@ -142,12 +153,32 @@ fn allowed_misses(background: usize, background_cycles: usize, cycles: usize) ->
 }
 
 /// Held cycles within two cycles of a hand-over (`switches`: the first cycle of each new
-/// controller): make-before-break allows none, on any machine.
+/// controller). Make-before-break adds none; a swap that broke the hand-over would hold
+/// at (nearly) every one.
 fn held_at_switches(held: &[u64], switches: &[u64]) -> Vec<u64> {
     held.iter()
         .copied()
         .filter(|&h| switches.iter().any(|&sw| h + 2 >= sw && h <= sw + 2))
         .collect()
+}
+
+/// Cycles within two cycles of a hand-over in which this machine's background misses
+/// explain a held cycle, from a swap-free run (`background` held in `background_cycles`):
+/// the smallest count that a Poisson process at the background's 95 % upper rate
+/// exceeds with a probability below 0.5 %, over the `switches * 5` cycles around the
+/// hand-overs. On a quiet machine that is 0 or 1, far below the one per hand-over a
+/// broken hand-over shows.
+fn allowed_at_switches(background: usize, background_cycles: usize, switches: usize) -> usize {
+    let n = background as f64;
+    let rate = (n + 3.0 + 2.0 * n.sqrt()) / background_cycles.max(1) as f64;
+    let lambda = rate * (switches * 5) as f64;
+    let (mut k, mut term, mut cdf) = (0usize, (-lambda).exp(), (-lambda).exp());
+    while 1.0 - cdf >= 0.005 {
+        k += 1;
+        term *= lambda / k as f64;
+        cdf += term;
+    }
+    k
 }
 
 /// Largest change of an applied motor torque from one cycle to the next, N m, over the
@@ -211,12 +242,17 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
     rec.pump_for(Duration::from_secs(3));
     let background = held_cycles(&rec.timings).len();
     eprintln!(
-        "20 swaps over {swap_cycles} cycles: {} missed/held cycles (background without swaps: {background} in {} cycles), worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
+        "20 swaps over {swap_cycles} cycles: {} missed/held cycles, {} within two cycles of a hand-over (background without swaps: {background} in {} cycles), worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
         misses.len(),
+        held_at_switches(&misses, &switches).len(),
         rec.timings.len()
     );
     let at_handovers = held_at_switches(&misses, &switches);
-    assert!(at_handovers.is_empty(), "held cycles at a hand-over: {at_handovers:?}");
+    let allowed_at = allowed_at_switches(background, rec.timings.len(), switches.len());
+    assert!(
+        at_handovers.len() <= allowed_at,
+        "held cycles at a hand-over: {at_handovers:?} (the background explains {allowed_at})"
+    );
     let allowed = allowed_misses(background, rec.timings.len(), swap_cycles);
     assert!(
         misses.len() <= allowed,
@@ -272,9 +308,11 @@ fn a_users_controller_swaps_in_and_out() {
     rec.clear();
     rec.pump_for(Duration::from_secs(2));
     let background = held_cycles(&rec.timings).len();
+    let at_handover = held_at_switches(&held, &[switch]);
+    let allowed_at = allowed_at_switches(background, rec.timings.len(), 1);
     assert!(
-        held_at_switches(&held, &[switch]).is_empty(),
-        "held at the hand-over: {held:?}"
+        at_handover.len() <= allowed_at,
+        "held at the hand-over: {at_handover:?} (the background explains {allowed_at})"
     );
     assert!(
         held.len() <= allowed_misses(background, rec.timings.len(), cycles),

@@ -36,12 +36,11 @@ use vsj_model::RigParams;
 
 use crate::args::{Output, parse_angle, parse_finite};
 
-/// `setpoint_id` of the motor references an experiment publishes. While they arrive the
-/// inverter publishes none (it resumes from the last one [`HANDBACK_CYCLES`] cycles after
-/// they stop).
-pub const EXPERIMENT_SETPOINT_ID: u64 = u64::MAX;
-/// Cycles without experiment references after which the inverter takes over again.
-const HANDBACK_CYCLES: u64 = 20;
+use vsj_nodes::inverter::EXPERIMENT_HANDBACK_CYCLES as HANDBACK_CYCLES;
+/// `setpoint_id` of the motor references an experiment publishes (the inverter's): while
+/// they arrive the inverter publishes none, and it resumes from the last one
+/// [`HANDBACK_CYCLES`] cycles after they stop.
+pub use vsj_nodes::inverter::EXPERIMENT_SETPOINT_ID;
 /// The bus node name.
 const NODE: &str = "vsj-identify";
 
@@ -151,6 +150,17 @@ pub struct SweepArgs {
 /// Run an identification command.
 pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Output) -> anyhow::Result<()> {
     let params = RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?;
+    // An experiment takes part in the loop (it publishes each cycle's reference): keep
+    // it off the loop's core, where vsj-io and the controller poll at real-time priority
+    // (the launch file's "rest" CPUs).
+    if let Ok(allowed) = vsj_rt::allowed_cpus() {
+        let rest = vsj_launch::Cpus::Group(vsj_launch::CpuGroup::Rest).resolve(&allowed);
+        if rest.len() < allowed.len()
+            && let Err(e) = vsj_rt::pin_current_thread(&rest)
+        {
+            tracing::debug!("cannot keep the experiment off the loop's core: {e}");
+        }
+    }
     let mut lab = Lab::open(instance, params)?;
     let result = match cmd {
         IdentifyCommand::Release(a) => release_cmd(&mut lab, a, out),
@@ -581,7 +591,7 @@ impl Lab {
                 std::thread::sleep(Duration::from_millis(1));
             }
             self.driving = false;
-            std::thread::sleep(Duration::from_millis(HANDBACK_CYCLES * 3));
+            std::thread::sleep(Duration::from_millis(HANDBACK_CYCLES * 3 / 2));
             done.push("motor references handed back to the inverter".into());
         }
         let _ = self.sensors.drain(|s| self.last = s);
@@ -1596,6 +1606,8 @@ struct SweepJson {
     stale_reference_cycles: usize,
     ambiguous_reference_cycles: usize,
     hold_cycles: usize,
+    /// Sweeps run to get this one (more than one: the others were disturbed).
+    attempts: usize,
     eq18: Option<Eq18Json>,
 }
 
@@ -1638,6 +1650,8 @@ struct SweepData {
     ambiguous: usize,
     /// Cycles with vsj-io's hold law or a lost controller.
     hold: usize,
+    /// Sweeps run to get this one (the others were disturbed by held cycles).
+    attempts: usize,
     /// How the amplitude was chosen (for the report).
     amplitude_note: String,
     /// Per sample: 1 if vsj-io held or had lost the controller.
@@ -1668,6 +1682,11 @@ fn load_release_params(dir: &Path) -> anyhow::Result<(JointParams, String)> {
     let p = JointParams::from_physical(get("j_j")?, get("k_j")?, get("b_j")?);
     Ok((p, format!("release test in {}", dir.display())))
 }
+
+/// Sweeps run at most to get one that vsj-io held in few enough cycles.
+const SWEEP_ATTEMPTS: usize = 3;
+/// Held cycles per 1000 beyond which a sweep counts as disturbed.
+const MAX_HELD_PER_1000: usize = 2;
 
 fn sweep_cmd(lab: &mut Lab, a: &SweepArgs, out: Output) -> anyhow::Result<()> {
     let kind = match a.target {
@@ -1836,6 +1855,8 @@ fn sweep_cmd(lab: &mut Lab, a: &SweepArgs, out: Output) -> anyhow::Result<()> {
     // Interrupted mid-sweep: hold the joint where it is.
     let after = lab.hold;
     lab.hold = Hold::Here { stiffness };
+    // A sweep that vsj-io had to hold in too many cycles (a stalled or busy host) is
+    // measured again, up to SWEEP_ATTEMPTS times; the least disturbed one is analysed.
     let mut data = run_chirp(
         lab,
         a.target,
@@ -1845,6 +1866,29 @@ fn sweep_cmd(lab: &mut Lab, a: &SweepArgs, out: Output) -> anyhow::Result<()> {
         &dir.join("timing.csv"),
         &mut progress,
     )?;
+    let mut attempts = 1;
+    while attempts < SWEEP_ATTEMPTS && data.hold * 1000 > data.t.len() * MAX_HELD_PER_1000 {
+        progress.note(&format!(
+            "vsj-io held the motors in {} of {} cycles of that sweep (more than {MAX_HELD_PER_1000} in 1000): \
+             measuring again",
+            data.hold,
+            data.t.len()
+        ));
+        attempts += 1;
+        let again = run_chirp(
+            lab,
+            a.target,
+            &chirp,
+            base,
+            stiffness,
+            &dir.join("timing.csv"),
+            &mut progress,
+        )?;
+        if again.hold * data.t.len() < data.hold * again.t.len() {
+            data = again;
+        }
+    }
+    data.attempts = attempts;
     if a.target == SweepTarget::Joint && a.amplitude.is_none() {
         data.amplitude_note = format!(
             " The amplitude is 10 deg divided by eq. (18)'s resonance gain {peak_gain:.2}, so the joint's \
@@ -1856,7 +1900,7 @@ fn sweep_cmd(lab: &mut Lab, a: &SweepArgs, out: Output) -> anyhow::Result<()> {
     // Hand the joint back: the inverter resumes from the last reference (the base), then
     // the hold setpoint.
     let t_hand = Instant::now();
-    while t_hand.elapsed() < Duration::from_millis(HANDBACK_CYCLES * 3) {
+    while t_hand.elapsed() < Duration::from_millis(HANDBACK_CYCLES * 3 / 2) {
         lab.step()?;
     }
     if let Hold::At { theta_j, stiffness } = lab.hold {
@@ -2120,6 +2164,7 @@ fn run_chirp(
         torque_b: fill(&qb),
         clamped: fill(&cl),
         hold: hl.iter().filter(|&&h| h > 0.0).count(),
+        attempts: 1,
         amplitude_note: String::new(),
         held: fill(&hl),
         chirp: fill(&chirp_u),
@@ -2408,6 +2453,7 @@ fn analyse_sweep(
         stale_reference_cycles: d.stale,
         ambiguous_reference_cycles: d.ambiguous,
         hold_cycles: d.hold,
+        attempts: d.attempts,
         eq18: eq18.clone(),
     };
     write_json(&dir.join("result.json"), &json)?;
@@ -2481,6 +2527,13 @@ fn analyse_sweep(
         d.stale,
         d.ambiguous
     );
+    if d.attempts > 1 {
+        md += &format!(
+            "This is sweep {} of {} run: vsj-io held the motors in more than {MAX_HELD_PER_1000} of 1000 \
+             cycles of the others (a busy or stalled host); the least disturbed one is analysed.\n\n",
+            d.attempts, d.attempts
+        );
+    }
     let disturbed = disturbance(d, clamped);
     if let Some(w) = &disturbed {
         md += &format!("**Warning: {w}.**\n\n");

@@ -323,8 +323,9 @@ pub fn status_for(
 pub const EXPERIMENT_SETPOINT_ID: u64 = u64::MAX;
 
 /// The inverter takes over again this many sensor cycles after the last experiment
-/// reference.
-pub const EXPERIMENT_HANDBACK_CYCLES: u64 = 20;
+/// reference (100 ms at 1 kHz: an experiment process that the host stalls for a few
+/// milliseconds does not lose the motors to the inverter).
+pub const EXPERIMENT_HANDBACK_CYCLES: u64 = 100;
 
 /// What the experiment references seen on the bus mean at a sensor cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -243,6 +243,18 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         sim.faults.corrupt_probability = p;
     }
     let timing = Timing::new(rig_params.serial.baud, sim.timing.frame_rate_hz)?;
+    // The simulator stands for the rig's hardware (a firmware's timer and UART
+    // interrupts), which a host slow to wake does not slow: the slow-wake fault injection
+    // is for the stack, and applied here it would change the simulated plant itself
+    // (commands taking effect later).
+    if std::env::var(vsj_bus::SLOW_WAKE_ENV)
+        .ok()
+        .and_then(|v| vsj_bus::wait::slow_wake::parse_slow_wake(&v).ok())
+        .is_some_and(|d| !d.is_zero())
+    {
+        info!("the slow-wake fault injection does not apply to the simulator (it stands for the rig's hardware)");
+    }
+    vsj_bus::wait::slow_wake::set_slow_wake(Duration::ZERO);
 
     // 1 ns timer slack for this thread and the ones it starts (default 50 us), so
     // sleeps end close to their deadline.

@@ -578,16 +578,20 @@ impl Pacer {
             WaitMode::Spin => at_ns.saturating_sub(duration_ns(self.policy.spin_limit)),
             WaitMode::Hybrid => at_ns.saturating_sub(self.lead_ns()),
         };
+        let mut slept = false;
         while monotonic_ns() < wake {
+            slept = true;
             if sys::block(&mut [], Some(wake))? == Woke::Signal && sys::poll_signals() {
                 return Ok(false);
             }
         }
         let woke = monotonic_ns();
-        let late = woke.saturating_sub(wake);
-        self.lateness.observe(late);
-        self.stats.timed_sleeps += 1;
-        self.stats.lateness_ns += late;
+        if slept {
+            let late = woke.saturating_sub(wake);
+            self.lateness.observe(late);
+            self.stats.timed_sleeps += 1;
+            self.stats.lateness_ns += late;
+        }
         if woke > at_ns {
             self.stats.late_wakes += 1;
             self.stats.found_on_wake += 1;

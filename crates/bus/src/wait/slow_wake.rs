@@ -10,6 +10,8 @@
 //!
 //! Off (0) by default. It is read once per process, when the first [`Bus`](crate::Bus)
 //! is opened (or by [`slow_wake_from_env`]); processes started by `vsj up` inherit it.
+//! The rig simulator turns it off for itself: it stands for the rig's hardware, which a
+//! slow host does not slow, and slowed it would change the simulated plant.
 
 use core::time::Duration;
 use std::sync::atomic::{AtomicU64, Ordering};
