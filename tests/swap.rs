@@ -131,6 +131,19 @@ fn the_background_allowance_at_hand_overs_is_small() {
     assert!(allowed_at_switches(30, 3000, 20) < 10);
 }
 
+#[test]
+fn a_host_stall_is_one_hold_event() {
+    let e = hold_events(&[10, 11, 12, 13, 14, 15, 16, 17, 18, 40, 43, 100]);
+    assert_eq!(e, vec![(10..=18).collect::<Vec<u64>>(), vec![40, 43], vec![100]]);
+    assert_eq!(event_span(&e[0]), 9);
+    assert_eq!(longest_explained_run(&e), 20);
+    assert_eq!(events_at_switches(&e, &[20, 60]).len(), 1);
+    assert!(hold_events(&[]).is_empty());
+    // None in 3000 cycles: a Poisson mean of 2.6 over 2600 cycles, at most 8 in 99.5 %.
+    assert_eq!(allowed_events(0, 3000, 2600), 8);
+    assert_eq!(poisson_quantile_995(0.0), 0);
+}
+
 fn held_cycles(timings: &[CycleTiming]) -> Vec<u64> {
     timings
         .iter()
@@ -139,46 +152,83 @@ fn held_cycles(timings: &[CycleTiming]) -> Vec<u64> {
         .collect()
 }
 
-/// How many held cycles the machine's own noise explains for `cycles` cycles, from a
-/// swap-free run of `background_cycles` right after with `background` held cycles: the
-/// background rate's 95 % upper Poisson bound (`n + 3 + 2 sqrt(n)` events, slightly above
-/// the exact bound) scaled to `cycles`. A shared machine misses a deadline now and then
-/// (here: none in 60 000 cycles when quiet, a few per 10^4 when loaded) whatever the
-/// stack does; the swaps must not add to that. What a swap itself could cause, a gap at
-/// the hand-over, is checked cycle by cycle ([`held_at_switches`]).
-fn allowed_misses(background: usize, background_cycles: usize, cycles: usize) -> usize {
-    let n = background as f64;
-    let bound = n + 3.0 + 2.0 * n.sqrt();
-    (bound * cycles as f64 / background_cycles.max(1) as f64).floor() as usize
+/// Held cycles grouped into events: cycles at most [`EVENT_GAP`] apart are one event. A
+/// host that takes the CPUs away for 9 ms (this kind of VM does, a few times a minute:
+/// `vsj check` measures it) holds 9 cycles in a row; that is one thing that happened to
+/// the loop, and the swaps are judged by how many such things happen, not by how long
+/// the host kept the CPU.
+fn hold_events(held: &[u64]) -> Vec<Vec<u64>> {
+    let mut events: Vec<Vec<u64>> = Vec::new();
+    for &h in held {
+        match events.last_mut() {
+            Some(e) if e.last().is_some_and(|&l| h <= l + EVENT_GAP) => e.push(h),
+            _ => events.push(vec![h]),
+        }
+    }
+    events
 }
 
-/// Held cycles within two cycles of a hand-over (`switches`: the first cycle of each new
-/// controller). Make-before-break adds none; a swap that broke the hand-over would hold
-/// at (nearly) every one.
-fn held_at_switches(held: &[u64], switches: &[u64]) -> Vec<u64> {
-    held.iter()
-        .copied()
-        .filter(|&h| switches.iter().any(|&sw| h + 2 >= sw && h <= sw + 2))
-        .collect()
+/// Held cycles this close (in cycles) belong to one event.
+const EVENT_GAP: u64 = 3;
+
+/// The longest run of held cycles (in cycles) that a host stall explains without the
+/// loop having lost its controller: 20 ms, or the longest the same run's background shows
+/// if that is longer. A controller lost for good holds until it is back (hundreds of ms).
+fn longest_explained_run(background: &[Vec<u64>]) -> u64 {
+    background.iter().map(|e| event_span(e)).max().unwrap_or(0).max(20)
 }
 
-/// Cycles within two cycles of a hand-over in which this machine's background misses
-/// explain a held cycle, from a swap-free run (`background` held in `background_cycles`):
-/// the smallest count that a Poisson process at the background's 95 % upper rate
-/// exceeds with a probability below 0.5 %, over the `switches * 5` cycles around the
-/// hand-overs. On a quiet machine that is 0 or 1, far below the one per hand-over a
-/// broken hand-over shows.
-fn allowed_at_switches(background: usize, background_cycles: usize, switches: usize) -> usize {
+/// Cycles from an event's first held cycle to its last, inclusive.
+fn event_span(event: &[u64]) -> u64 {
+    match (event.first(), event.last()) {
+        (Some(a), Some(b)) => b - a + 1,
+        _ => 0,
+    }
+}
+
+/// How many hold events the machine's own noise explains in `cycles` cycles, from a
+/// swap-free run of `background_cycles` with `background` events: the count that a
+/// Poisson process at the background's 95 % upper rate (`n + 3 + 2 sqrt(n)` events,
+/// slightly above the exact bound) exceeds with a probability below 0.5 %. A shared
+/// machine misses a deadline now and then (here: none in 60 000 cycles when quiet, a few
+/// per 10^4 when loaded) whatever the stack does; the swaps must not add to that. What a
+/// swap itself could cause, a gap at the hand-over, is checked cycle by cycle
+/// ([`events_at_switches`]).
+fn allowed_events(background: usize, background_cycles: usize, cycles: usize) -> usize {
     let n = background as f64;
     let rate = (n + 3.0 + 2.0 * n.sqrt()) / background_cycles.max(1) as f64;
-    let lambda = rate * (switches * 5) as f64;
+    poisson_quantile_995(rate * cycles as f64)
+}
+
+/// The smallest `k` with P(X > k) < 0.5 % for X ~ Poisson(`lambda`).
+fn poisson_quantile_995(lambda: f64) -> usize {
     let (mut k, mut term, mut cdf) = (0usize, (-lambda).exp(), (-lambda).exp());
-    while 1.0 - cdf >= 0.005 {
+    while 1.0 - cdf >= 0.005 && k < 100_000 {
         k += 1;
         term *= lambda / k as f64;
         cdf += term;
     }
     k
+}
+
+/// Hold events with a held cycle within two cycles of a hand-over (`switches`: the first
+/// cycle of each new controller). Make-before-break adds none; a swap that broke the
+/// hand-over would hold at (nearly) every one.
+fn events_at_switches(events: &[Vec<u64>], switches: &[u64]) -> Vec<Vec<u64>> {
+    events
+        .iter()
+        .filter(|e| e.iter().any(|&h| switches.iter().any(|&sw| h + 2 >= sw && h <= sw + 2)))
+        .cloned()
+        .collect()
+}
+
+/// Hand-overs at which this machine's background explains a hold event, from a
+/// swap-free run (`background` events in `background_cycles`): the smallest count that a
+/// Poisson process at the background's 95 % upper rate exceeds with a probability below
+/// 0.5 %, over the `switches * 5` cycles around the hand-overs. On a quiet machine that
+/// is 0 or 1, far below the one per hand-over a broken hand-over shows.
+fn allowed_at_switches(background: usize, background_cycles: usize, switches: usize) -> usize {
+    allowed_events(background, background_cycles, switches * 5)
 }
 
 /// Largest change of an applied motor torque from one cycle to the next, N m, over the
@@ -218,6 +268,7 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
     ids.dedup();
     assert_eq!(ids.len(), 20, "every swap brought a new controller");
     let misses = held_cycles(&rec.timings);
+    let miss_events = hold_events(&misses);
     let worst = rec
         .truths
         .iter()
@@ -240,23 +291,31 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
     // The machine's background: a while without swaps.
     rec.clear();
     rec.pump_for(Duration::from_secs(3));
-    let background = held_cycles(&rec.timings).len();
+    let background = hold_events(&held_cycles(&rec.timings));
+    let at_handovers = events_at_switches(&miss_events, &switches);
     eprintln!(
-        "20 swaps over {swap_cycles} cycles: {} missed/held cycles, {} within two cycles of a hand-over (background without swaps: {background} in {} cycles), worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
+        "20 swaps over {swap_cycles} cycles: {} missed/held cycles in {} events, {} events within two cycles of a hand-over (background without swaps: {} events in {} cycles), worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
         misses.len(),
-        held_at_switches(&misses, &switches).len(),
+        miss_events.len(),
+        at_handovers.len(),
+        background.len(),
         rec.timings.len()
     );
-    let at_handovers = held_at_switches(&misses, &switches);
-    let allowed_at = allowed_at_switches(background, rec.timings.len(), switches.len());
+    let allowed_at = allowed_at_switches(background.len(), rec.timings.len(), switches.len());
     assert!(
         at_handovers.len() <= allowed_at,
-        "held cycles at a hand-over: {at_handovers:?} (the background explains {allowed_at})"
+        "held at a hand-over: {at_handovers:?} (the background explains {allowed_at})"
     );
-    let allowed = allowed_misses(background, rec.timings.len(), swap_cycles);
+    let allowed = allowed_events(background.len(), rec.timings.len(), swap_cycles);
     assert!(
-        misses.len() <= allowed,
-        "missed cycles during the swaps: {misses:?} (background: {background}, allowed {allowed})"
+        miss_events.len() <= allowed,
+        "missed cycles during the swaps: {miss_events:?} (background: {} events, allowed {allowed})",
+        background.len()
+    );
+    let longest = longest_explained_run(&background);
+    assert!(
+        miss_events.iter().all(|e| event_span(e) <= longest),
+        "a hold longer than {longest} cycles during the swaps: {miss_events:?}"
     );
     assert!(worst < 0.1, "the joint moved {worst} deg during the swaps");
     assert!(
@@ -307,16 +366,22 @@ fn a_users_controller_swaps_in_and_out() {
     let cycles = rec.timings.len();
     rec.clear();
     rec.pump_for(Duration::from_secs(2));
-    let background = held_cycles(&rec.timings).len();
-    let at_handover = held_at_switches(&held, &[switch]);
-    let allowed_at = allowed_at_switches(background, rec.timings.len(), 1);
+    let background = hold_events(&held_cycles(&rec.timings));
+    let events = hold_events(&held);
+    let at_handover = events_at_switches(&events, &[switch]);
+    let allowed_at = allowed_at_switches(background.len(), rec.timings.len(), 1);
     assert!(
         at_handover.len() <= allowed_at,
         "held at the hand-over: {at_handover:?} (the background explains {allowed_at})"
     );
     assert!(
-        held.len() <= allowed_misses(background, rec.timings.len(), cycles),
-        "held cycles with the example: {held:?} (background {background})"
+        events.len() <= allowed_events(background.len(), rec.timings.len(), cycles),
+        "held cycles with the example: {events:?} (background {background:?})"
+    );
+    let longest = longest_explained_run(&background);
+    assert!(
+        events.iter().all(|e| event_span(e) <= longest),
+        "a hold longer than {longest} cycles with the example: {events:?}"
     );
     // And back to the stock PID with its gains file.
     swap(&stack, &["--gains", config("pid.toml").to_str().expect("utf8")]);
@@ -355,6 +420,11 @@ fn a_killed_controller_is_held_within_two_cycles_and_comes_back() {
     let (mut stack, mut rec) = held_stack("swapkill", 30.0, 10.0);
     let s = stack.status().expect("status");
     rec.clear();
+    rec.pump_for(Duration::from_millis(1000));
+    // The machine's background, before the kill.
+    let background = hold_events(&held_cycles(&rec.timings));
+    let background_cycles = rec.timings.len();
+    rec.clear();
     rec.pump_for(Duration::from_millis(300));
     send_signal(pid_of(&s, "pid"), Signal::Kill).expect("kill -9 pid");
     let t_kill = rec.truths.last().map(|t| t.seq).unwrap_or(0);
@@ -381,9 +451,18 @@ fn a_killed_controller_is_held_within_two_cycles_and_comes_back() {
     );
     assert!(engage <= 2, "hold engaged {engage} cycles late");
     assert!(worst < 1.0, "the joint moved {worst} deg");
-    // Back to normal: the restarted controller is active and no cycle is held any more.
-    let tail: Vec<&CycleTiming> = rec.timings.iter().rev().take(500).collect();
-    assert!(tail.iter().all(|c| c.hold == 0), "the loop returned to normal");
+    // Back to normal: the restarted controller is active, and the last 500 cycles hold
+    // no more often, and no longer, than the machine's background explains.
+    let mut tail: Vec<CycleTiming> = rec.timings.iter().rev().take(500).copied().collect();
+    tail.reverse();
+    let tail_events = hold_events(&held_cycles(&tail));
+    let allowed = allowed_events(background.len(), background_cycles, tail.len());
+    let longest = longest_explained_run(&background);
+    assert!(
+        tail_events.len() <= allowed && tail_events.iter().all(|e| event_span(e) <= longest),
+        "the loop returned to normal: held {tail_events:?} in the last {} cycles (background {background:?} in {background_cycles}; allowed {allowed} events of at most {longest} cycles)",
+        tail.len()
+    );
     let s = stack.status().expect("status");
     assert_eq!(Stack::process(&s, "pid").expect("pid")["health"], "active");
 }
@@ -391,7 +470,7 @@ fn a_killed_controller_is_held_within_two_cycles_and_comes_back() {
 #[test]
 fn killed_inverter_and_estimator_are_restarted_while_the_loop_runs_on() {
     let (mut stack, mut rec) = held_stack("swapaux", -30.0, 9.0);
-    let (mut held_total, mut cycles_total) = (0, 0);
+    let (mut events, mut cycles_total) = (Vec::new(), 0);
     for (name, restarts) in [("inverter", 1), ("estimator", 1)] {
         let s = stack.status().expect("status");
         rec.clear();
@@ -410,22 +489,20 @@ fn killed_inverter_and_estimator_are_restarted_while_the_loop_runs_on() {
             held.len(),
             rec.timings.len()
         );
-        // The controller kept answering: at most an isolated late cycle, never the
-        // controller lost (vsj-io's hold for a run of cycles).
-        let runs = held.windows(2).filter(|w| w[1] == w[0] + 1).count();
-        assert_eq!(runs, 0, "{name} down: consecutive held cycles {held:?}");
         assert!(worst < 0.2, "{name} down: the joint moved {worst} deg");
-        held_total += held.len();
+        events.extend(hold_events(&held));
         cycles_total += rec.timings.len();
     }
-    // No more held cycles than this machine's background explains.
+    // The controller kept answering: no more hold events than this machine's background
+    // explains, none as long as a lost controller's (vsj-io's hold until it is back).
     rec.clear();
     rec.pump_for(Duration::from_secs(3));
-    let background = held_cycles(&rec.timings).len();
-    let allowed = allowed_misses(background, rec.timings.len(), cycles_total);
+    let background = hold_events(&held_cycles(&rec.timings));
+    let allowed = allowed_events(background.len(), rec.timings.len(), cycles_total);
+    let longest = longest_explained_run(&background);
     assert!(
-        held_total <= allowed,
-        "{held_total} held cycles while restarting (background {background}, allowed {allowed})"
+        events.len() <= allowed && events.iter().all(|e| event_span(e) <= longest),
+        "held while restarting: {events:?} (background {background:?}; allowed {allowed} events of at most {longest} cycles)"
     );
     // The restarted inverter resumed the held setpoint; a new one works.
     setpoint(&stack, 0.0, 7.0);

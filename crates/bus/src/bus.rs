@@ -532,7 +532,13 @@ impl<T: Message> Publisher<T> {
     ///
     /// # Errors
     /// [`PublishError::Connections`] if a connection could not be set up.
+    ///
+    /// It also connects the notifier to waiters created since. A process on a deadline
+    /// calls it in its slack (vsj-io: while it waits for the rig's frame), so that the
+    /// shared-memory mappings a new subscriber needs are not made inside a cycle.
     pub fn update_connections(&self) -> Result<(), PublishError> {
+        // Infallible in iceoryx2 0.10.
+        let _ = self.notifier.update_connections();
         self.publisher
             .update_connections()
             .map_err(|e| PublishError::Connections {
@@ -617,6 +623,20 @@ impl<T: Message> Subscriber<T> {
         let mut last = None;
         self.drain(|v| last = Some(v))?;
         Ok(last)
+    }
+
+    /// Connects to publishers created (and lets go of those gone) since the last
+    /// receive. Receiving does this too; a process on a deadline calls it in its slack
+    /// (vsj-io: while it waits for the rig's frame), so that mapping a new publisher's
+    /// shared memory is not done inside a cycle.
+    ///
+    /// # Errors
+    /// [`ReceiveError`] if a connection could not be set up.
+    pub fn update_connections(&self) -> Result<(), ReceiveError> {
+        self.subscriber.update_connections().map_err(|e| ReceiveError::Receive {
+            topic: T::TOPIC,
+            source: src(e),
+        })
     }
 
     /// Whether unread samples are waiting.

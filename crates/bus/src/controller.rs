@@ -30,7 +30,7 @@ use crate::rpc::ActivateClient;
 use crate::time::monotonic_ns;
 use crate::topic::Instance;
 use crate::types::{ActivateRequest, Health, MotorReference, SensorSample, TorqueCommand};
-use crate::wait::{Arrival, CycleWaiter, WaitConfigError, WaitPolicy, WaitSource, Waited, Waiter};
+use crate::wait::{Arrival, CycleWaiter, WaitConfigError, WaitMode, WaitPolicy, WaitSource, Waited, Waiter};
 
 /// Environment variable with the controller id the launcher assigned (decimal).
 pub const CONTROLLER_ID_ENV: &str = "VSJ_CONTROLLER_ID";
@@ -41,9 +41,21 @@ pub const STANDBY_ENV: &str = "VSJ_STANDBY";
 ///
 /// A controller shares vsj-io's core and priority, so whatever it does at that priority
 /// outside its loop (starting up, opening its ports, shutting down) would keep vsj-io
-/// from the rig. So the launcher starts controllers time-shared and [`ControllerNode`]
-/// takes the priority once its ports are open, and gives it up when its loop ends.
+/// from the rig. So the launcher starts controllers time-shared, and [`ControllerNode`]
+/// runs at that priority only while it is the controller vsj-io obeys, one below in
+/// standby (beside the loop's core, see [`LOOP_CPUS_ENV`], or on it, computing after
+/// vsj-io's cycle, never inside it), and time-shared again once its loop ends.
 pub const REALTIME_PRIORITY_ENV: &str = "VSJ_REALTIME_PRIORITY";
+/// Environment variable with the CPUs (comma-separated) of the loop's core, which a
+/// controller moves to while vsj-io obeys it; set by the launcher from the launch file's
+/// `cpus`.
+///
+/// The launcher starts a controller on the other CPUs, so that its start-up (exec,
+/// page faults, opening its ports) and, in standby, its cycles run beside vsj-io rather
+/// than on its core. [`ControllerNode`] moves to these CPUs once it is active (after it
+/// has answered that cycle), and back to the CPUs it started on when it is in standby
+/// again or its loop ends, so that its shut-down is off the loop's core too.
+pub const LOOP_CPUS_ENV: &str = "VSJ_LOOP_CPUS";
 
 /// Why a controller node stopped.
 #[derive(Debug, thiserror::Error)]
@@ -78,6 +90,9 @@ pub enum ControllerError {
     /// `VSJ_REALTIME_PRIORITY` is not a priority.
     #[error("{REALTIME_PRIORITY_ENV}={0:?} is not a priority within 1..=99")]
     BadPriority(String),
+    /// `VSJ_LOOP_CPUS` is not a list of CPUs.
+    #[error("{LOOP_CPUS_ENV}={0:?}: expected CPU numbers separated by commas")]
+    BadLoopCpus(String),
 }
 
 /// One control cycle as the controller sees it.
@@ -93,6 +108,44 @@ pub struct Cycle {
     pub applied: (f64, f64),
     /// Time since the previous cycle on the rig clock, s (1 ms for the first).
     pub dt: f64,
+}
+
+/// The priority in [`REALTIME_PRIORITY_ENV`], if set.
+fn realtime_priority_from_env() -> Result<Option<u8>, ControllerError> {
+    let Ok(v) = std::env::var(REALTIME_PRIORITY_ENV) else {
+        return Ok(None);
+    };
+    v.trim()
+        .parse::<u8>()
+        .ok()
+        .filter(|p| (1..=99).contains(p))
+        .map(Some)
+        .ok_or(ControllerError::BadPriority(v))
+}
+
+/// The CPUs in [`LOOP_CPUS_ENV`], if set.
+fn loop_cpus_from_env() -> Result<Option<Vec<usize>>, ControllerError> {
+    let Ok(v) = std::env::var(LOOP_CPUS_ENV) else {
+        return Ok(None);
+    };
+    let cpus: Option<Vec<usize>> = v
+        .split(',')
+        .map(|c| c.trim().parse::<usize>().ok().filter(|&c| c < vsj_rt::MAX_CPUS))
+        .collect();
+    match cpus {
+        Some(c) if !c.is_empty() => Ok(Some(c)),
+        _ => Err(ControllerError::BadLoopCpus(v)),
+    }
+}
+
+/// Where a controller runs: the loop's core while active, the CPUs it started on
+/// otherwise (see [`LOOP_CPUS_ENV`]).
+#[derive(Debug)]
+struct Placement {
+    loop_cpus: Vec<usize>,
+    standby_cpus: Vec<usize>,
+    /// Whether it is on the loop's CPUs now.
+    on_loop: bool,
 }
 
 /// The period assumed until the samples' rig clock tells the real one.
@@ -145,8 +198,14 @@ pub struct ControllerNode {
     health_pub: Publisher<Health>,
     waiter: Waiter,
     cycle_wait: CycleWaiter,
-    /// Whether this process took a real-time priority for its loop (given up on stop).
-    realtime: bool,
+    /// The real-time priority to run at while active (from the environment), if any.
+    realtime_priority: Option<u8>,
+    /// The `SCHED_FIFO` priority this thread runs at now (None: time-shared).
+    running_at: Option<u8>,
+    /// Where it runs, if the launcher gave it the loop's CPUs.
+    placement: Option<Placement>,
+    /// The wait mode of its policy (used while active).
+    wait_mode: WaitMode,
     client: ActivateClient,
     // Dropped last.
     bus: Bus,
@@ -210,11 +269,27 @@ impl ControllerNode {
             health_pub,
             waiter,
             cycle_wait: CycleWaiter::new(policy, NOMINAL_PERIOD),
-            realtime: false,
+            realtime_priority: None,
+            running_at: None,
+            placement: None,
+            wait_mode: policy.mode,
             client,
             bus,
         };
-        node.take_realtime_priority()?;
+        node.realtime_priority = realtime_priority_from_env()?;
+        node.placement = loop_cpus_from_env()?.and_then(|loop_cpus| {
+            let standby_cpus = vsj_rt::affinity_of(0).ok()?;
+            let on_loop = standby_cpus == loop_cpus;
+            Some(Placement {
+                loop_cpus,
+                standby_cpus,
+                on_loop,
+            })
+        });
+        if node.placement.as_ref().is_some_and(|p| !p.on_loop) {
+            node.cycle_wait.set_mode(WaitMode::Event);
+        }
+        node.set_priority_for(false);
         node.publish_health();
         tracing::info!(
             "{name}: controller id {id}, {}, waits for samples by {}",
@@ -266,36 +341,75 @@ impl ControllerNode {
         }
     }
 
-    /// Takes the priority of [`REALTIME_PRIORITY_ENV`], if set, now that the ports are
-    /// open.
-    fn take_realtime_priority(&mut self) -> Result<(), ControllerError> {
-        let Ok(v) = std::env::var(REALTIME_PRIORITY_ENV) else {
-            return Ok(());
+    /// Runs at the real-time priority of [`REALTIME_PRIORITY_ENV`] if `active`, one below
+    /// in standby; nothing to do without it, or when already there.
+    fn set_priority_for(&mut self, active: bool) {
+        let Some(p) = self.realtime_priority else { return };
+        let want = if active {
+            Some(p)
+        } else {
+            // Beside the loop's core it wakes at once, for the hand-over; on vsj-io's
+            // core it computes after vsj-io's cycle, never inside it.
+            p.checked_sub(1).filter(|&q| q >= 1)
         };
-        let priority = v
-            .trim()
-            .parse::<u8>()
-            .ok()
-            .filter(|p| (1..=99).contains(p))
-            .ok_or_else(|| ControllerError::BadPriority(v.clone()))?;
-        match vsj_rt::set_fifo(0, priority) {
-            Ok(()) => self.realtime = true,
-            Err(e) => tracing::warn!(
-                "{}: real-time priority {priority} (SCHED_FIFO) refused ({e}): it needs root, CAP_SYS_NICE or \
-                 an rtprio limit; it runs time-shared and may miss deadlines under load",
-                self.name
-            ),
+        if want == self.running_at {
+            return;
         }
-        Ok(())
+        let result = match want {
+            Some(q) => vsj_rt::set_fifo(0, q),
+            None => vsj_rt::set_time_sharing(0),
+        };
+        match result {
+            Ok(()) => self.running_at = want,
+            Err(e) => {
+                tracing::warn!(
+                    "{}: real-time priority {p} (SCHED_FIFO) refused ({e}): it needs root, CAP_SYS_NICE or an \
+                     rtprio limit; it runs time-shared and may miss deadlines under load",
+                    self.name
+                );
+                // Do not try every cycle.
+                self.realtime_priority = None;
+            }
+        }
     }
 
     /// Gives the real-time priority up (the loop is over: what follows must not keep
     /// vsj-io from its core).
     fn give_up_realtime_priority(&mut self) {
-        if std::mem::take(&mut self.realtime)
+        if self.running_at.take().is_some()
             && let Err(e) = vsj_rt::set_time_sharing(0)
         {
             tracing::warn!("{}: cannot give up the real-time priority: {e}", self.name);
+        }
+        self.realtime_priority = None;
+        self.place_for(false);
+        self.placement = None;
+    }
+
+    /// Moves to the loop's CPUs if `active`, back to the ones it started on if not;
+    /// nothing to do without [`LOOP_CPUS_ENV`], or when already there.
+    fn place_for(&mut self, active: bool) {
+        let Some(p) = self.placement.as_mut() else { return };
+        if p.on_loop == active {
+            return;
+        }
+        let cpus = if active { &p.loop_cpus } else { &p.standby_cpus };
+        match vsj_rt::pin_current_thread(cpus) {
+            Ok(()) => {
+                p.on_loop = active;
+                // Beside the loop's core, in standby, by events: a poll there would
+                // keep the kernel's workers (the pty's) from the core the rig's frames
+                // need. On it, as configured.
+                self.cycle_wait
+                    .set_mode(if active { self.wait_mode } else { WaitMode::Event });
+            }
+            Err(e) => {
+                tracing::warn!(
+                    "{}: cannot move to CPUs {cpus:?} ({e}); it stays where it is",
+                    self.name
+                );
+                self.placement = None;
+            }
         }
     }
 
@@ -335,6 +449,8 @@ impl ControllerNode {
                 Waited::Item(s, arrival) => (s, arrival),
             };
             self.note_arrival(&s, arrival);
+            // vsj-io's priority while it obeys us, one below in standby.
+            self.set_priority_for(s.controller_id == self.id);
             if let Some(r) = self.references.latest()? {
                 self.reference = Some(r);
             }
@@ -391,6 +507,9 @@ impl ControllerNode {
         // Hand the core back to vsj-io if it shares it (same priority): it sends the
         // command before this process does its bookkeeping or goes back to sleep.
         std::thread::yield_now();
+        // On the loop's core while vsj-io obeys us, beside it otherwise: after the
+        // answer, so that the move never delays one.
+        self.place_for(cycle.active);
         self.answered += 1;
         let state = if cycle.active { Health::ACTIVE } else { Health::STANDBY };
         self.health.cycles += 1;

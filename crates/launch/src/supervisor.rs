@@ -1333,11 +1333,29 @@ fn spawn_child(
             spec.realtime_priority.to_string(),
         );
     }
+    // A controller pinned to the loop's core starts beside it and moves there itself
+    // once vsj-io obeys it (`VSJ_LOOP_CPUS`): its start-up, its standby cycles and its
+    // shut-down stay off vsj-io's core.
+    let start_cpus = match cpus {
+        Some(loop_cpus) if spec.role == Role::Controller => {
+            command.env(
+                vsj_bus::controller::LOOP_CPUS_ENV,
+                loop_cpus.iter().map(ToString::to_string).collect::<Vec<_>>().join(","),
+            );
+            let beside: Vec<usize> = vsj_rt::allowed_cpus()
+                .unwrap_or_default()
+                .into_iter()
+                .filter(|c| !loop_cpus.contains(c))
+                .collect();
+            Some(if beside.is_empty() { loop_cpus.to_vec() } else { beside })
+        }
+        other => other.map(<[usize]>::to_vec),
+    };
     prepare_child(
         &mut command,
         spec.nice,
         if controller_rt { 0 } else { spec.realtime_priority },
-        cpus.map(vsj_rt::CpuSet::from_cpus),
+        start_cpus.as_deref().map(vsj_rt::CpuSet::from_cpus),
     );
     let child = command.spawn().map_err(spawn_error)?;
     info!(
@@ -1346,7 +1364,7 @@ fn spawn_child(
         child.id(),
         log_path.display()
     );
-    if let Some(cpus) = cpus
+    if let Some(cpus) = start_cpus.as_deref()
         && vsj_rt::affinity_of(child.id()).is_ok_and(|got| got != cpus)
     {
         warn!(

@@ -89,6 +89,10 @@ struct PortFrames<'a> {
     frames: &'a mut Vec<Frame>,
     fds: [libc::pollfd; 1],
     buf: [u8; 512],
+    /// The loop's ports, whose new connections (a controller started or gone) are made
+    /// here, while the frame is not yet in, rather than inside the cycle.
+    sensors: &'a Publisher<SensorSample>,
+    torque: &'a Subscriber<TorqueCommand>,
 }
 
 impl WaitSource for PortFrames<'_> {
@@ -109,11 +113,17 @@ impl WaitSource for PortFrames<'_> {
                 Err(e) => return Err(PortReadError::Io(e)),
             }
         }
-        Ok(self
-            .frames
-            .iter()
-            .any(|f| matches!(f, Frame::Sensor { .. }))
-            .then_some(()))
+        let got = self.frames.iter().any(|f| matches!(f, Frame::Sensor { .. }));
+        if !got {
+            // Slack: the frame is not in yet. Cheap when nothing changed.
+            if let Err(e) = self.sensors.update_connections() {
+                tracing::debug!("sensor publisher connections: {e}");
+            }
+            if let Err(e) = self.torque.update_connections() {
+                tracing::debug!("torque subscriber connections: {e}");
+            }
+        }
+        Ok(got.then_some(()))
     }
 
     fn fds(&mut self) -> &mut [libc::pollfd] {
@@ -372,6 +382,8 @@ struct Arbiter {
     /// (controller id, seq of its latest command) of recent non-active controllers.
     standby: Vec<(u64, u64)>,
     consecutive_misses: u64,
+    /// The first cycle of the active controller (0: none yet).
+    active_since_seq: u64,
 }
 
 impl Arbiter {
@@ -396,6 +408,17 @@ impl Arbiter {
         self.standby
             .iter()
             .any(|&(i, s)| i == id && current_seq.saturating_sub(s) <= Self::READY_WITHIN)
+    }
+
+    /// Cycles after a hand-over during which vsj-io polls for the new controller's
+    /// command up to the deadline.
+    const HANDOVER_CYCLES: u64 = 3;
+
+    /// Whether `seq` is one of the first cycles of the active controller: it may still
+    /// be waking by events beside the loop's core (a standby controller does), so its
+    /// first answers come later than the usual ones.
+    fn in_handover(&self, seq: u64) -> bool {
+        self.active != 0 && seq >= self.active_since_seq && seq < self.active_since_seq + Self::HANDOVER_CYCLES
     }
 
     fn controller_lost(&self) -> bool {
@@ -554,9 +577,16 @@ impl Bridge {
         // Poll only as long as answers usually take: a controller that cannot run while
         // vsj-io polls (time-shared beside a real-time vsj-io on its core) then still
         // gets the core, and its answer wakes vsj-io.
-        let poll_for = Duration::from_nanos(
-            (2 * self.answer_time.value_ns() + ANSWER_MARGIN_NS).clamp(MIN_ANSWER_POLL_NS, u64::MAX),
-        );
+        // At a hand-over, up to the deadline: the new controller answers its first cycles
+        // from beside the loop's core, woken by an event (see vsj-bus's ControllerNode),
+        // and the core is not needed by it meanwhile.
+        let poll_for = if source.arbiter.in_handover(seq) {
+            Duration::from_nanos(deadline_ns.saturating_sub(monotonic_ns()))
+        } else {
+            Duration::from_nanos(
+                (2 * self.answer_time.value_ns() + ANSWER_MARGIN_NS).clamp(MIN_ANSWER_POLL_NS, u64::MAX),
+            )
+        };
         loop {
             match self.command_wait.wait_until_polling(&mut source, poll_for, deadline_ns) {
                 Ok(Waited::Item(c, arrival)) => {
@@ -624,6 +654,7 @@ impl Bridge {
             } else {
                 let old = self.arbiter.active;
                 self.arbiter.active = req.controller_id;
+                self.arbiter.active_since_seq = current_seq + 1;
                 self.arbiter.consecutive_misses = 0;
                 resp.accepted = 1;
                 resp.active_controller_id = req.controller_id;
@@ -933,6 +964,8 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     frames: &mut frames,
                     fds: [port_fd],
                     buf: [0; 512],
+                    sensors: &b.sensors,
+                    torque: &b.torque,
                 };
                 b.frame_wait.wait(&mut source, IDLE_TICK)
             };

@@ -211,6 +211,12 @@ impl<C: WaitClock> CycleWaiter<C> {
         self.policy
     }
 
+    /// Waits by `mode` from now on (the cadence seen so far is kept): a controller in
+    /// standby beside the loop's core waits by events, and polls once it is active.
+    pub fn set_mode(&mut self, mode: WaitMode) {
+        self.policy.mode = mode;
+    }
+
     /// The counters.
     #[must_use]
     pub fn stats(&self) -> WaitStats {

@@ -4,9 +4,9 @@
 //! laptops in power-saving states) a process that sleeps pays tens of microseconds
 //! before it runs again, at every wake-up. To judge a change on a fast machine as a
 //! slow one would, set `VSJ_SLOW_WAKE_US=D`: every blocking wait in vsj-bus (every
-//! return from `ppoll`, every sleep, in every wait mode) then busy-waits `D` us before
-//! it returns, exactly as if the host had woken the process `D` us late. Polling is
-//! not delayed: it does not sleep.
+//! return from `ppoll`, every sleep, in every wait mode) then waits `D` us more before
+//! it returns (yielding its core meanwhile), as if the host had woken the process `D` us
+//! late. Polling is not delayed: it does not sleep.
 //!
 //! Off (0) by default. It is read once per process, when the first [`Bus`](crate::Bus)
 //! is opened (or by [`slow_wake_from_env`]); processes started by `vsj up` inherit it.
@@ -109,7 +109,10 @@ pub fn slow_wake() -> Duration {
     }
 }
 
-/// Called after every blocking wait: busy-waits the delay, if any.
+/// Called after every blocking wait: waits out the delay, if any, yielding the core all
+/// along. A process that a slow host wakes late does not hold its core meanwhile, so
+/// the others of its priority on that core (vsj-io and its controller) run on; a sleep
+/// would model it too, but adds this host's own lateness to the delay.
 pub(crate) fn delay_after_wake() {
     let d = slow_wake();
     if d.is_zero() {
@@ -117,7 +120,7 @@ pub(crate) fn delay_after_wake() {
     }
     let until = Instant::now() + d;
     while Instant::now() < until {
-        core::hint::spin_loop();
+        std::thread::yield_now();
     }
 }
 
