@@ -441,7 +441,7 @@ fn text(r: &StatusOut) -> String {
             );
             let _ = writeln!(
                 o,
-                "  latency   p50 {:.1} us   p99 {:.1} us (sample out to command back)",
+                "  latency   p50 {:.1} us   p99 {:.1} us (frame in to command out, last 1-2 s)",
                 i.latency_p50_s * 1e6,
                 i.latency_p99_s * 1e6
             );

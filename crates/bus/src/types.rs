@@ -260,7 +260,8 @@ pub struct IoStatus {
     pub cycles: u64,
     /// Id of the controller whose commands are applied (0: none, hold law).
     pub active_controller_id: u64,
-    /// Median time from publishing a sample to receiving its command, ns (recent window).
+    /// Median time from a sensor frame read to its command frame written, ns, over the
+    /// last 1-2 s (vsj-stats' histogram percentiles, as `vsj bench loop` reports them).
     pub latency_p50_ns: u64,
     /// 99th percentile of the same, ns.
     pub latency_p99_ns: u64,
