@@ -76,4 +76,16 @@ fn the_rig_clock_is_kept_exactly_and_no_frame_is_lost_under_load() {
         .map(|w| (w[0].seq, w[1].seq))
         .collect();
     assert!(gaps.is_empty(), "sequence gaps under load: {gaps:?}");
+    // What the load did to the host side (reported, not judged: it is the machine's).
+    let host_gaps: Vec<u64> = got
+        .windows(2)
+        .map(|w| w[1].host_rx_ns.saturating_sub(w[0].host_rx_ns))
+        .collect();
+    let longest = host_gaps.iter().copied().max().unwrap_or(0);
+    let back_to_back = host_gaps.iter().filter(|&&g| g < 200_000).count();
+    eprintln!(
+        "{} frames in 10 s under two CPU hogs: every one at seq * 1000 us of rig time, no sequence gap; on the host, the longest gap between two arrivals {:.2} ms, {back_to_back} arrived within 0.2 ms of the one before (catch-up)",
+        got.len(),
+        longest as f64 * 1e-6
+    );
 }
