@@ -12,8 +12,10 @@ use crate::args::Output;
 
 #[derive(Debug, Args)]
 pub struct EchoArgs {
-    /// The topic: sensors, torque, reference, setpoint, setpoint-status, stiffness,
-    /// io-status, sim-truth, health, external-torque or processes.
+    /// The topic (`vsj echo --help` lists them; an unknown name is answered with the
+    /// list): sensors, torque, reference, setpoint, setpoint-status, stiffness, io-status,
+    /// sim-truth, health, external-torque, processes, cycle-timing, swap-request or
+    /// swap-status.
     topic: String,
     /// Stop after this many samples (default: until Ctrl-C).
     #[arg(long, value_name = "N")]

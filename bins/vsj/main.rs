@@ -111,7 +111,7 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_env("VSJ_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-        // Log lines clear `vsj up`'s live status line first (a no-op otherwise).
+        // Logs go to stderr, or to `vsj up`'s log file while its dashboard owns the terminal.
         .with_writer(up::LogWriter)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();

@@ -290,11 +290,7 @@ fn process_out(instance: &Instance, e: &ProcessEntry, healths: &[Health]) -> Pro
     } else {
         healths.iter().find(|h| e.pid != 0 && h.pid == e.pid).map(|h| h.state)
     };
-    let last_exit = match e.last_exit_kind {
-        ProcessEntry::EXIT_CODE => Some(format!("exit status {}", e.last_exit)),
-        ProcessEntry::EXIT_SIGNAL => Some(format!("killed by {}", vsj_launch::signal::signal_name(e.last_exit))),
-        _ => None,
-    };
+    let last_exit = e.last_exit_description();
     ProcessOut {
         name: e.name_str().to_owned(),
         pid: e.pid,

@@ -636,6 +636,17 @@ impl ProcessEntry {
     /// `health`: no health sample seen from the running child.
     pub const NO_HEALTH: u8 = 0xff;
 
+    /// How the last run ended, for people: `exit status 1`, `killed by SIGKILL`; `None`
+    /// if it has not exited (or `last_exit_kind` is a code this build does not know).
+    #[must_use]
+    pub fn last_exit_description(&self) -> Option<String> {
+        match self.last_exit_kind {
+            ProcessEntry::EXIT_CODE => Some(format!("exit status {}", self.last_exit)),
+            ProcessEntry::EXIT_SIGNAL => Some(format!("killed by {}", vsj_rt::signal_name(self.last_exit))),
+            _ => None,
+        }
+    }
+
     /// Stores `name`, truncated to at most 32 bytes at a character boundary.
     pub fn set_name(&mut self, name: &str) {
         self.name = name_to_bytes(name);

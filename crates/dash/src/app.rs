@@ -1233,31 +1233,7 @@ pub fn short_id(id: u64) -> String {
 
 /// `" (exit status 1)"`, `" (killed by SIGKILL)"`, or `""`.
 fn describe_exit(e: &ProcessEntry) -> String {
-    match e.last_exit_kind {
-        ProcessEntry::EXIT_CODE => format!(" (exit status {})", e.last_exit),
-        ProcessEntry::EXIT_SIGNAL => format!(" (killed by {})", signal_name(e.last_exit)),
-        _ => String::new(),
-    }
-}
-
-/// The name of a common signal number, else `signal N`.
-fn signal_name(n: i32) -> String {
-    let name = match n {
-        1 => "SIGHUP",
-        2 => "SIGINT",
-        3 => "SIGQUIT",
-        4 => "SIGILL",
-        6 => "SIGABRT",
-        7 => "SIGBUS",
-        8 => "SIGFPE",
-        9 => "SIGKILL",
-        11 => "SIGSEGV",
-        13 => "SIGPIPE",
-        14 => "SIGALRM",
-        15 => "SIGTERM",
-        _ => return format!("signal {n}"),
-    };
-    name.to_owned()
+    e.last_exit_description().map(|d| format!(" ({d})")).unwrap_or_default()
 }
 
 #[cfg(test)]

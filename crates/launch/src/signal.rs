@@ -26,29 +26,7 @@ impl Signal {
     }
 }
 
-/// The conventional name of signal number `signal` (`"SIGKILL"`), or `"signal N"`.
-#[must_use]
-pub fn signal_name(signal: i32) -> String {
-    let name = match signal {
-        libc::SIGHUP => "SIGHUP",
-        libc::SIGINT => "SIGINT",
-        libc::SIGQUIT => "SIGQUIT",
-        libc::SIGILL => "SIGILL",
-        libc::SIGTRAP => "SIGTRAP",
-        libc::SIGABRT => "SIGABRT",
-        libc::SIGBUS => "SIGBUS",
-        libc::SIGFPE => "SIGFPE",
-        libc::SIGKILL => "SIGKILL",
-        libc::SIGUSR1 => "SIGUSR1",
-        libc::SIGSEGV => "SIGSEGV",
-        libc::SIGUSR2 => "SIGUSR2",
-        libc::SIGPIPE => "SIGPIPE",
-        libc::SIGALRM => "SIGALRM",
-        libc::SIGTERM => "SIGTERM",
-        _ => return format!("signal {signal}"),
-    };
-    name.to_owned()
-}
+pub use vsj_rt::signal_name;
 
 /// Sends `signal` to the one process `pid`.
 ///
@@ -223,11 +201,5 @@ mod tests {
         assert_eq!(probe(true), "closed");
         // SAFETY: closing the descriptor dup'ed above, used by nothing else.
         unsafe { libc::close(fd) };
-    }
-
-    #[test]
-    fn signal_names() {
-        assert_eq!(signal_name(libc::SIGKILL), "SIGKILL");
-        assert_eq!(signal_name(64), "signal 64");
     }
 }
