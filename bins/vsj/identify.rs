@@ -9,7 +9,7 @@
 //!   (Fig. 7, Fig. 8); for the joint, eq. (18) with the identified `k_j`, `b_j` beside it.
 //!
 //! A sweep publishes the motor references itself (`setpoint_id` =
-//! [`EXPERIMENT_SETPOINT_ID`]): the inverter must stand aside while such references
+//! [`MotorReference::EXPERIMENT_SETPOINT_ID`]): the inverter must stand aside while such references
 //! arrive (see `docs/identification.md`). Every command writes a directory with
 //! `report.md`, the figures, the raw data as CSV and `result.json`.
 
@@ -36,11 +36,6 @@ use vsj_model::RigParams;
 
 use crate::args::{Output, parse_angle, parse_finite};
 
-use vsj_nodes::inverter::EXPERIMENT_HANDBACK_CYCLES as HANDBACK_CYCLES;
-/// `setpoint_id` of the motor references an experiment publishes (the inverter's): while
-/// they arrive the inverter publishes none, and it resumes from the last one
-/// [`HANDBACK_CYCLES`] cycles after they stop.
-pub use vsj_nodes::inverter::EXPERIMENT_SETPOINT_ID;
 /// The bus node name.
 const NODE: &str = "vsj-identify";
 
@@ -381,7 +376,7 @@ impl Lab {
         })?;
         let mut other = None;
         self.refs.drain(|r| {
-            if r.setpoint_id != EXPERIMENT_SETPOINT_ID {
+            if r.setpoint_id != MotorReference::EXPERIMENT_SETPOINT_ID {
                 other = Some(r);
             }
         })?;
@@ -556,7 +551,7 @@ impl Lab {
         let r = MotorReference {
             seq: self.last.seq,
             stamp_ns: monotonic_ns(),
-            setpoint_id: EXPERIMENT_SETPOINT_ID,
+            setpoint_id: MotorReference::EXPERIMENT_SETPOINT_ID,
             theta_a_ref: angles.theta_a,
             theta_b_ref: angles.theta_b,
             omega_a_ref: omega.0,
@@ -591,7 +586,9 @@ impl Lab {
                 std::thread::sleep(Duration::from_millis(1));
             }
             self.driving = false;
-            std::thread::sleep(Duration::from_millis(HANDBACK_CYCLES * 3 / 2));
+            std::thread::sleep(Duration::from_millis(
+                MotorReference::EXPERIMENT_HANDBACK_CYCLES * 3 / 2,
+            ));
             done.push("motor references handed back to the inverter".into());
         }
         let _ = self.sensors.drain(|s| self.last = s);
@@ -1900,7 +1897,7 @@ fn sweep_cmd(lab: &mut Lab, a: &SweepArgs, out: Output) -> anyhow::Result<()> {
     // Hand the joint back: the inverter resumes from the last reference (the base), then
     // the hold setpoint.
     let t_hand = Instant::now();
-    while t_hand.elapsed() < Duration::from_millis(HANDBACK_CYCLES * 3 / 2) {
+    while t_hand.elapsed() < Duration::from_millis(MotorReference::EXPERIMENT_HANDBACK_CYCLES * 3 / 2) {
         lab.step()?;
     }
     if let Hold::At { theta_j, stiffness } = lab.hold {
@@ -2019,8 +2016,9 @@ fn run_chirp(
         {
             bail!(
                 "the inverter keeps publishing motor references (setpoint {}) while the experiment does: \
-                 it must pause for references with setpoint_id {EXPERIMENT_SETPOINT_ID} (docs/identification.md)",
-                r.setpoint_id
+                 it must pause for references with setpoint_id {} (docs/identification.md)",
+                r.setpoint_id,
+                MotorReference::EXPERIMENT_SETPOINT_ID
             );
         }
         let done = tau_now + lead_in;

@@ -123,6 +123,18 @@ pub struct MotorReference {
     pub tau_ff_b: f64,
 }
 
+impl MotorReference {
+    /// `setpoint_id` of the references an identification experiment publishes itself
+    /// (`vsj identify sweep`): while such references arrive, vsj-inverter publishes
+    /// none, and takes over again a fixed number of cycles after the last one.
+    pub const EXPERIMENT_SETPOINT_ID: u64 = u64::MAX;
+
+    /// vsj-inverter takes over again this many sensor cycles after the last experiment
+    /// reference (100 ms at 1 kHz: an experiment process that the host stalls for a few
+    /// milliseconds does not lose the motors to the inverter).
+    pub const EXPERIMENT_HANDBACK_CYCLES: u64 = 100;
+}
+
 /// A requested joint state, on [`Topic::Setpoint`](crate::Topic::Setpoint).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]

@@ -318,15 +318,6 @@ pub fn status_for(
     st
 }
 
-/// `setpoint_id` of the motor references an identification experiment publishes itself
-/// (`vsj identify sweep`): while such references arrive, the inverter publishes none.
-pub const EXPERIMENT_SETPOINT_ID: u64 = u64::MAX;
-
-/// The inverter takes over again this many sensor cycles after the last experiment
-/// reference (100 ms at 1 kHz: an experiment process that the host stalls for a few
-/// milliseconds does not lose the motors to the inverter).
-pub const EXPERIMENT_HANDBACK_CYCLES: u64 = 100;
-
 /// What the experiment references seen on the bus mean at a sensor cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Experiment {
@@ -338,7 +329,7 @@ pub enum Experiment {
     Ended(MotorAngles),
 }
 
-/// Tracks experiment references ([`EXPERIMENT_SETPOINT_ID`]) on the reference topic.
+/// Tracks experiment references ([`MotorReference::EXPERIMENT_SETPOINT_ID`]) on the reference topic.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ExperimentGate {
     last: Option<MotorReference>,
@@ -347,7 +338,7 @@ pub struct ExperimentGate {
 impl ExperimentGate {
     /// Note a reference read from the bus (any publisher, the inverter's own included).
     pub fn observe(&mut self, r: &MotorReference) {
-        if r.setpoint_id == EXPERIMENT_SETPOINT_ID {
+        if r.setpoint_id == MotorReference::EXPERIMENT_SETPOINT_ID {
             self.last = Some(*r);
         }
     }
@@ -355,7 +346,7 @@ impl ExperimentGate {
     /// Whether an experiment still drives the references at sensor cycle `seq`.
     pub fn running(&self, seq: u64) -> bool {
         self.last
-            .is_some_and(|r| seq <= r.seq.saturating_add(EXPERIMENT_HANDBACK_CYCLES))
+            .is_some_and(|r| seq <= r.seq.saturating_add(MotorReference::EXPERIMENT_HANDBACK_CYCLES))
     }
 
     /// The state at sensor cycle `seq`; [`Experiment::Ended`] is reported once.
@@ -568,18 +559,27 @@ mod tests {
         assert_eq!(gate.poll(11), Experiment::Idle);
         gate.observe(&MotorReference {
             seq: 12,
-            setpoint_id: EXPERIMENT_SETPOINT_ID,
+            setpoint_id: MotorReference::EXPERIMENT_SETPOINT_ID,
             theta_a_ref: 500.0,
             theta_b_ref: 501.0,
             ..MotorReference::default()
         });
-        assert!(gate.running(12 + EXPERIMENT_HANDBACK_CYCLES));
-        assert_eq!(gate.poll(12 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Running);
+        assert!(gate.running(12 + MotorReference::EXPERIMENT_HANDBACK_CYCLES));
+        assert_eq!(
+            gate.poll(12 + MotorReference::EXPERIMENT_HANDBACK_CYCLES),
+            Experiment::Running
+        );
         let last = MotorAngles {
             theta_a: 500.0,
             theta_b: 501.0,
         };
-        assert_eq!(gate.poll(13 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Ended(last));
-        assert_eq!(gate.poll(14 + EXPERIMENT_HANDBACK_CYCLES), Experiment::Idle);
+        assert_eq!(
+            gate.poll(13 + MotorReference::EXPERIMENT_HANDBACK_CYCLES),
+            Experiment::Ended(last)
+        );
+        assert_eq!(
+            gate.poll(14 + MotorReference::EXPERIMENT_HANDBACK_CYCLES),
+            Experiment::Idle
+        );
     }
 }
