@@ -298,6 +298,22 @@ fn dash_shows_the_live_stack_resizes_and_restores_the_terminal() {
         (number_after(&tmux.capture(main), "seq ")? > seq1).then_some(())
     });
 
+    // --control: `s` swaps the controller through the launcher, and the event log
+    // shows the launcher's answer.
+    let pid_of = |s: &Value| Stack::process(s, "pid").and_then(|p| p["pid"].as_u64());
+    let before = pid_of(&stack.status().expect("status")).expect("pid's pid");
+    tmux.start_dash("ctl", "LANG=C.UTF-8", "--control", (100, 30));
+    tmux.wait_screen("dash:ctl", "LIVE", LONG);
+    tmux.ok(&["send-keys", "-t", "dash:ctl", "s"]);
+    // (The event line is cut at the panel's width: `swap: pid: controller ... active from cycle ...`.)
+    let screen = tmux.wait_screen("dash:ctl", "swap: pid: controller", LONG);
+    assert!(!screen.contains("swap failed"), "{screen}");
+    let s = stack.status().expect("status");
+    assert_ne!(pid_of(&s), Some(before), "a new controller process runs");
+    assert_eq!(Stack::process(&s, "pid").expect("pid")["health"], "active");
+    tmux.ok(&["send-keys", "-t", "dash:ctl", "q"]);
+    tmux.wait_screen("dash:ctl", "vsj-dash exited 0", LONG);
+
     // Without a UTF-8 locale: plain ASCII.
     tmux.start_dash("ascii", "LANG=C LC_ALL=C", "", (100, 30));
     let ascii = tmux.wait_screen("dash:ascii", "LIVE", LONG);

@@ -21,9 +21,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context as _, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
+use vsj_bus::client::SetpointClient;
 use vsj_bus::{
-    Bus, CycleWaiter, ExternalTorque, Instance, JointSetpoint, MotorReference, Publisher, SensorSample, SetpointStatus,
-    SimTruth, Subscriber, TorqueCommand, WaitMode, WaitOutcome, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
+    Bus, CycleWaiter, ExternalTorque, Instance, MotorReference, Publisher, SensorSample, SetpointStatus, SimTruth,
+    Subscriber, TorqueCommand, WaitMode, WaitOutcome, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
 };
 use vsj_control::{ExactInverter, JointTarget, MotorAngles};
 use vsj_ident::chirp::{LogChirp, corner_for_acceleration};
@@ -274,7 +275,7 @@ struct Lab {
     cmd_waiter: Waiter,
     /// Polls for the controller's answer to a cycle.
     cmd_wait: CycleWaiter,
-    setpoint_pub: Publisher<JointSetpoint>,
+    setpoints: SetpointClient,
     torque_pub: Publisher<ExternalTorque>,
     reference_pub: Publisher<MotorReference>,
     waiter: Waiter,
@@ -304,7 +305,7 @@ impl Lab {
         let refs = bus.subscriber::<MotorReference>()?;
         let commands = bus.subscriber::<TorqueCommand>()?;
         let cmd_waiter = commands.waiter()?;
-        let setpoint_pub = bus.publisher::<JointSetpoint>()?;
+        let setpoints = SetpointClient::new(&bus)?;
         let torque_pub = bus.publisher::<ExternalTorque>()?;
         let reference_pub = bus.publisher::<MotorReference>()?;
         let mut waiter = Waiter::new()?;
@@ -320,7 +321,7 @@ impl Lab {
             commands,
             cmd_waiter,
             cmd_wait: CycleWaiter::new(WaitPolicy::new(WaitMode::Hybrid), Duration::from_millis(1)),
-            setpoint_pub,
+            setpoints,
             torque_pub,
             reference_pub,
             waiter,
@@ -418,40 +419,19 @@ impl Lab {
 
     /// Sends a setpoint and waits for the inverter's verdict; fails if it is rejected.
     fn send_setpoint(&mut self, theta_j: f64, stiffness: f64) -> anyhow::Result<SetpointStatus> {
-        let id = monotonic_ns().max(1);
-        let sp = JointSetpoint {
-            id,
-            theta_j,
-            stiffness,
-            tau_e: 0.0,
-            stamp_ns: monotonic_ns(),
-        };
-        let t0 = Instant::now();
-        let mut sent = false;
-        loop {
-            if !sent && self.setpoint_pub.publish(sp)? > 0 {
-                sent = true;
-            }
-            self.step()?;
-            if let Some(s) = self.statuses.iter().rev().find(|s| s.setpoint_id == id).copied() {
-                if !s.is_accepted() {
-                    bail!(
-                        "setpoint {:.2} deg, {stiffness} N m/rad rejected ({}); feasible there: {:.3}..{:.3} N m/rad",
-                        theta_j.to_degrees(),
-                        SetpointStatus::reason_name(s.reason),
-                        s.feasible_min,
-                        s.feasible_max
-                    );
-                }
-                return Ok(s);
-            }
-            if t0.elapsed() > Duration::from_secs(3) {
-                if sent {
-                    bail!("the inverter did not answer the setpoint within 3 s");
-                }
-                bail!("no inverter is running in instance `{}`", self.instance);
-            }
+        let s = self.setpoints.send(theta_j, stiffness, 0.0, Duration::from_secs(3))?;
+        // The experiment's own view of the statuses (and the samples meanwhile).
+        self.step()?;
+        if !s.is_accepted() {
+            bail!(
+                "setpoint {:.2} deg, {stiffness} N m/rad rejected ({}); feasible there: {:.3}..{:.3} N m/rad",
+                theta_j.to_degrees(),
+                SetpointStatus::reason_name(s.reason),
+                s.feasible_min,
+                s.feasible_max
+            );
         }
+        Ok(s)
     }
 
     /// Waits until the inverter's reference for setpoint `id` has stopped moving for
@@ -599,28 +579,12 @@ impl Lab {
             Hold::Here { stiffness } => Some((self.last.theta_j.clamp(-limit, limit), stiffness)),
         };
         if let Some((theta_j, stiffness)) = target {
-            let id = monotonic_ns().max(1);
-            let sp = JointSetpoint {
-                id,
-                theta_j,
-                stiffness,
-                tau_e: 0.0,
-                stamp_ns: monotonic_ns(),
-            };
-            let mut answer = None;
-            let t0 = Instant::now();
-            let mut sent = false;
-            while answer.is_none() && t0.elapsed() < Duration::from_secs(1) {
-                if !sent {
-                    sent = self.setpoint_pub.publish(sp).is_ok_and(|n| n > 0);
-                }
-                let _ = self.status.drain(|s| {
-                    if s.setpoint_id == id {
-                        answer = Some(s);
-                    }
-                });
-                std::thread::sleep(Duration::from_millis(5));
-            }
+            // Also after Ctrl-C: this is how the joint is left safe.
+            self.setpoints.set_stop_on_shutdown(false);
+            let answer = self
+                .setpoints
+                .send(theta_j, stiffness, 0.0, Duration::from_secs(1))
+                .ok();
             done.push(match answer {
                 Some(s) if s.is_accepted() => {
                     format!("joint held at {:.2} deg, {stiffness} N m/rad", theta_j.to_degrees())

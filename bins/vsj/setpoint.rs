@@ -1,11 +1,12 @@
 //! `vsj setpoint`: send one joint setpoint to the inverter and report its verdict.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 use clap::Args;
 use serde::Serialize;
-use vsj_bus::{Bus, Instance, JointSetpoint, SetpointStatus, monotonic_ns};
+use vsj_bus::client::SetpointClient;
+use vsj_bus::{Bus, Instance, SetpointStatus};
 
 use crate::args::{Output, parse_angle, parse_finite};
 
@@ -40,43 +41,10 @@ struct SetpointOut {
 /// Send the setpoint; `Ok` only when the inverter accepted it.
 pub fn setpoint(instance: &Instance, a: &SetpointArgs, out: Output) -> anyhow::Result<()> {
     let bus = Bus::open(instance, "vsj-setpoint").context("cannot open the bus")?;
-    let status = bus.subscriber::<SetpointStatus>()?;
-    let publisher = bus.publisher::<JointSetpoint>()?;
-    // Unique per call: monotonic time, so a replayed history sample is never mistaken.
-    let id = monotonic_ns().max(1);
-    let sp = JointSetpoint {
-        id,
-        theta_j: a.theta_j,
-        stiffness: a.stiffness,
-        tau_e: a.tau_e,
-        stamp_ns: monotonic_ns(),
-    };
-    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout.clamp(0.1, 60.0));
-    let mut sent = false;
-    let answer = loop {
-        // Publish once a subscriber (the inverter) is connected; re-check each round.
-        if !sent && publisher.publish(sp)? > 0 {
-            sent = true;
-        }
-        let mut found = None;
-        status.drain(|s| {
-            if s.setpoint_id == id {
-                found = Some(s);
-            }
-        })?;
-        if let Some(s) = found {
-            break s;
-        }
-        if Instant::now() >= deadline {
-            if sent {
-                bail!("the inverter did not answer setpoint {id} within {:.1} s", a.timeout);
-            }
-            bail!("no inverter is running in instance `{instance}` (is the stack up? `vsj up`)");
-        }
-        if bus.sleep(Duration::from_millis(5)) == vsj_bus::WaitOutcome::Interrupted {
-            bail!("interrupted");
-        }
-    };
+    let client = SetpointClient::new(&bus)?;
+    let timeout = Duration::from_secs_f64(a.timeout.clamp(0.1, 60.0));
+    let answer = client.send(a.theta_j, a.stiffness, a.tau_e, timeout)?;
+    let id = answer.setpoint_id;
     let v = SetpointOut {
         id,
         accepted: answer.is_accepted(),

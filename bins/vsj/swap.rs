@@ -1,11 +1,12 @@
 //! `vsj swap`: replace a running controller make-before-break, through the launcher.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 use clap::Args;
 use serde::Serialize;
-use vsj_bus::{Bus, Instance, SwapRequest, SwapStatus, WaitOutcome, monotonic_ns};
+use vsj_bus::client::{ClientError, SwapClient};
+use vsj_bus::{Bus, Instance, SwapStatus};
 
 use crate::args::Output;
 
@@ -35,8 +36,11 @@ struct SwapOut {
 }
 
 pub fn swap(instance: &Instance, a: &SwapArgs, out: Output) -> anyhow::Result<()> {
-    let id = monotonic_ns().max(1);
-    let request = if a.command.is_empty() {
+    let bus = Bus::open(instance, "vsj-swap").context("cannot open the bus")?;
+    let client = SwapClient::new(&bus)?;
+    let timeout = Duration::from_secs_f64(a.timeout.clamp(1.0, 600.0));
+    let progress = |s: &SwapStatus| tracing::debug!("swap: {}", s.message_str());
+    let result = if a.command.is_empty() {
         let gains = match &a.gains {
             Some(g) => Some(
                 std::path::absolute(g)
@@ -46,7 +50,7 @@ pub fn swap(instance: &Instance, a: &SwapArgs, out: Output) -> anyhow::Result<()
             ),
             None => None,
         };
-        SwapRequest::same_program(id, &a.process, gains.as_deref())
+        client.same_program(&a.process, gains.as_deref(), timeout, progress)
     } else {
         let mut argv = a.command.clone();
         if let Some(bin) = argv.first_mut() {
@@ -55,49 +59,23 @@ pub fn swap(instance: &Instance, a: &SwapArgs, out: Output) -> anyhow::Result<()
                 *bin = std::path::absolute(&*bin)?.display().to_string();
             }
         }
-        SwapRequest::command(id, &a.process, &argv)
-    }
-    .context("the process name or the command is too long for a swap request")?;
-    let bus = Bus::open(instance, "vsj-swap").context("cannot open the bus")?;
-    let status = bus.subscriber::<SwapStatus>()?;
-    let publisher = bus.publisher::<SwapRequest>()?;
-    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout.clamp(1.0, 600.0));
-    let mut sent = false;
-    loop {
-        if !sent {
-            sent = publisher.publish(request)? > 0;
+        client.command(&a.process, &argv, timeout, progress)
+    };
+    let s = match result {
+        Ok(s) => s,
+        Err(ClientError::Failed(why)) => bail!("swap of {} failed: {why}", a.process),
+        Err(ClientError::Interrupted { .. }) => {
+            bail!("interrupted (the launcher finishes or abandons the swap on its own)")
         }
-        let mut last = None;
-        status.drain(|s| {
-            if s.request_id == id {
-                last = Some(s);
-            }
-        })?;
-        if let Some(s) = last {
-            match s.stage {
-                SwapStatus::DONE => {
-                    let v = SwapOut {
-                        process: a.process.clone(),
-                        new_controller_id: s.new_controller_id,
-                        new_pid: s.new_pid,
-                        old_pid: s.old_pid,
-                        switched_at_seq: s.switched_at_seq,
-                        message: s.message_str().to_string(),
-                    };
-                    return out.emit(&v, || format!("swapped {}: {}\n", a.process, v.message));
-                }
-                SwapStatus::FAILED => bail!("swap of {} failed: {}", a.process, s.message_str()),
-                _ => tracing::debug!("swap: {}", s.message_str()),
-            }
-        }
-        if Instant::now() >= deadline {
-            if sent {
-                bail!("the launcher did not finish the swap within {:.0} s", a.timeout);
-            }
-            bail!("no launcher is running instance `{instance}` (start the stack with `vsj up`)");
-        }
-        if bus.sleep(Duration::from_millis(5)) == WaitOutcome::Interrupted {
-            bail!("interrupted (the launcher finishes or abandons the swap on its own)");
-        }
-    }
+        Err(e) => return Err(e.into()),
+    };
+    let v = SwapOut {
+        process: a.process.clone(),
+        new_controller_id: s.new_controller_id,
+        new_pid: s.new_pid,
+        old_pid: s.old_pid,
+        switched_at_seq: s.switched_at_seq,
+        message: s.message_str().to_string(),
+    };
+    out.emit(&v, || format!("swapped {}: {}\n", a.process, v.message))
 }

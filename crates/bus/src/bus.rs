@@ -233,22 +233,7 @@ impl Bus {
     /// another signal arrived) and [`WaitOutcome::Interrupted`] on SIGINT/SIGTERM or
     /// [`request_shutdown`].
     pub fn sleep(&self, duration: Duration) -> WaitOutcome {
-        use crate::wait::sys;
-        if sys::poll_signals() {
-            return WaitOutcome::Interrupted;
-        }
-        let deadline =
-            crate::time::monotonic_ns().saturating_add(u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX));
-        match sys::block(&mut [], Some(deadline)) {
-            // A signal cut the sleep short: SIGINT/SIGTERM end it, others only shorten it.
-            Ok(sys::Woke::Signal) if sys::poll_signals() => WaitOutcome::Interrupted,
-            Ok(_) => WaitOutcome::Timeout,
-            // ppoll with no descriptors fails only for a bad timeout: sleep plainly.
-            Err(_) => {
-                std::thread::sleep(duration);
-                WaitOutcome::Timeout
-            }
-        }
+        sleep_unless_stopped(duration)
     }
 
     /// Whether SIGINT or SIGTERM has arrived (or [`request_shutdown`] was called).
@@ -666,5 +651,24 @@ impl<T: Message> Subscriber<T> {
             .listener_builder()
             .create()
             .map_err(|e| port_error(&self.instance, T::TOPIC, PortKind::Listener, e))
+    }
+}
+
+/// [`Bus::sleep`], for code that holds ports but not the [`Bus`] (the bus clients).
+pub(crate) fn sleep_unless_stopped(duration: Duration) -> WaitOutcome {
+    use crate::wait::sys;
+    if sys::poll_signals() {
+        return WaitOutcome::Interrupted;
+    }
+    let deadline = crate::time::monotonic_ns().saturating_add(u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX));
+    match sys::block(&mut [], Some(deadline)) {
+        // A signal cut the sleep short: SIGINT/SIGTERM end it, others only shorten it.
+        Ok(sys::Woke::Signal) if sys::poll_signals() => WaitOutcome::Interrupted,
+        Ok(_) => WaitOutcome::Timeout,
+        // ppoll with no descriptors fails only for a bad timeout: sleep plainly.
+        Err(_) => {
+            std::thread::sleep(duration);
+            WaitOutcome::Timeout
+        }
     }
 }

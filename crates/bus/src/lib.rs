@@ -71,6 +71,7 @@
 mod admin;
 mod any;
 mod bus;
+pub mod client;
 pub mod controller;
 mod error;
 mod rpc;

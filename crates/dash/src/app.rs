@@ -139,7 +139,8 @@ pub enum Action {
 pub enum Command {
     /// Publish this setpoint, then report with [`App::setpoint_sent`].
     SendSetpoint(JointSetpoint),
-    /// Run `vsj swap pid`, then report with [`App::swap_finished`].
+    /// Swap the `pid` controller through the launcher, then report with
+    /// [`App::swap_finished`].
     Swap,
 }
 
@@ -972,7 +973,7 @@ impl App {
                     if let Some(c) = &mut self.control {
                         c.swap_running = true;
                     }
-                    self.log(Severity::Info, "swap: starting `vsj swap pid`".to_owned());
+                    self.log(Severity::Info, "swap: starting (pid, through the launcher)".to_owned());
                     self.commands.push(Command::Swap);
                 }
             }

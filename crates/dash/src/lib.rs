@@ -33,8 +33,6 @@ pub mod app;
 pub mod feed;
 pub mod ui;
 
-use std::path::PathBuf;
-use std::process::{Command as Process, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -208,44 +206,25 @@ fn run_loop(
     Ok(())
 }
 
-/// The `vsj` executable next to this one.
-fn vsj_exe() -> Result<PathBuf, String> {
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find this executable: {e}"))?;
-    let dir = exe.parent().ok_or("this executable has no directory")?;
-    Ok(dir.join("vsj"))
-}
+/// How long the dashboard waits for a swap it started.
+const SWAP_TIMEOUT: Duration = Duration::from_secs(20);
 
-/// Runs `vsj --instance <i> swap pid` in a thread; its output never reaches the
-/// terminal (that would tear the screen). The result is the last line it printed.
+/// Swaps the `pid` controller (same program, same gains) through the launcher, in a
+/// thread with its own bus node (iceoryx2 ports stay on the thread that made them).
+/// The result is the launcher's last message, or why it failed.
 fn start_swap(instance: &Instance) -> mpsc::Receiver<Result<String, String>> {
     let (tx, rx) = mpsc::channel();
-    let instance = instance.to_string();
+    let instance = instance.clone();
     std::thread::spawn(move || {
-        let result = vsj_exe().and_then(|vsj| {
-            let out = Process::new(&vsj)
-                .args(["--instance", &instance, "swap", "pid"])
-                .stdin(Stdio::null())
-                .output()
-                .map_err(|e| format!("cannot run {}: {e}", vsj.display()))?;
-            // The error line if there is one (clap and vsj print `error: ...`), else
-            // the last line printed.
-            let pick = |b: &[u8]| {
-                let text = String::from_utf8_lossy(b);
-                let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
-                let error = lines.clone().find(|l| l.starts_with("error"));
-                error.or_else(|| lines.next_back()).unwrap_or_default().to_owned()
-            };
-            if out.status.success() {
-                Ok(pick(&out.stdout))
-            } else {
-                let msg = pick(&out.stderr);
-                Err(if msg.is_empty() {
-                    format!("vsj swap: {}", out.status)
-                } else {
-                    msg
-                })
-            }
-        });
+        let result = (|| {
+            let bus =
+                vsj_bus::Bus::open(&instance, "vsj-dash-swap").map_err(|e| format!("cannot open the bus: {e}"))?;
+            let client = vsj_bus::client::SwapClient::new(&bus).map_err(|e| e.to_string())?;
+            client
+                .same_program("pid", None, SWAP_TIMEOUT, |_| {})
+                .map(|s| s.message_str().to_string())
+                .map_err(|e| e.to_string())
+        })();
         let _ = tx.send(result);
     });
     rx
