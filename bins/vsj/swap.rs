@@ -6,7 +6,7 @@ use anyhow::{Context as _, bail};
 use clap::Args;
 use serde::Serialize;
 use vsj_bus::client::{ClientError, SwapClient};
-use vsj_bus::{Bus, Instance, SwapStatus};
+use vsj_bus::{Bus, Instance, SwapRequest, SwapStatus};
 
 use crate::args::Output;
 
@@ -59,7 +59,9 @@ pub fn swap(instance: &Instance, a: &SwapArgs, out: Output) -> anyhow::Result<()
                 *bin = std::path::absolute(&*bin)?.display().to_string();
             }
         }
-        client.command(&a.process, &argv, timeout, progress)
+        let request = SwapRequest::command(SwapClient::fresh_id(), &a.process, &argv)
+            .context("the process name or the command is too long for a swap request")?;
+        client.swap(request, timeout, progress)
     };
     let s = match result {
         Ok(s) => s,

@@ -260,25 +260,8 @@ impl SwapClient {
         self.swap(request, timeout, progress)
     }
 
-    /// Runs `argv` (program and arguments; the program an absolute path or a name on
-    /// `$PATH`) as `process`'s controller; as [`SwapClient::same_program`].
-    ///
-    /// # Errors
-    /// As [`SwapClient::same_program`].
-    pub fn command(
-        &self,
-        process: &str,
-        argv: &[String],
-        timeout: Duration,
-        progress: impl FnMut(&SwapStatus),
-    ) -> Result<SwapStatus, ClientError> {
-        let request = SwapRequest::command(Self::fresh_id(), process, argv).ok_or_else(|| {
-            ClientError::BadRequest("the process name or the command is too long for a swap request".into())
-        })?;
-        self.swap(request, timeout, progress)
-    }
-
-    /// Sends `request` and waits for its `DONE` (or `FAILED`) stage.
+    /// Sends `request` (for example [`SwapRequest::command`]: your own program) and
+    /// waits for its `DONE` (or `FAILED`) stage; `progress` sees each stage before.
     ///
     /// # Errors
     /// As [`SwapClient::same_program`].
