@@ -4,9 +4,6 @@ use std::path::PathBuf;
 
 use clap::Parser;
 
-#[path = "../common.rs"]
-mod common;
-
 /// Estimate the joint stiffness three ways (force sensors + model, eq. 16 from positions,
 /// online least squares) and publish them with validity flags.
 #[derive(Debug, Parser)]
@@ -21,15 +18,15 @@ struct Args {
 }
 
 fn main() {
-    common::init_tracing();
+    vsj_main::init_tracing();
     if let Err(e) = run(Args::parse()) {
-        common::exit_with(&e);
+        vsj_main::exit_with(&e);
     }
 }
 
 fn run(a: Args) -> anyhow::Result<()> {
-    let instance = common::instance(a.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&common::resolve_config(&a.rig))?;
+    let instance = vsj_main::instance(a.instance.as_deref())?;
+    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&a.rig))?;
     vsj_nodes::estimator::run(&instance, &rig)?;
     Ok(())
 }

@@ -4,9 +4,6 @@ use std::path::PathBuf;
 
 use clap::Parser;
 
-#[path = "../common.rs"]
-mod common;
-
 /// Turn joint setpoints (angle, stiffness, external torque) into smooth motor
 /// references; reject infeasible ones with the reason and the feasible range.
 #[derive(Debug, Parser)]
@@ -24,16 +21,16 @@ struct Args {
 }
 
 fn main() {
-    common::init_tracing();
+    vsj_main::init_tracing();
     if let Err(e) = run(Args::parse()) {
-        common::exit_with(&e);
+        vsj_main::exit_with(&e);
     }
 }
 
 fn run(a: Args) -> anyhow::Result<()> {
-    let instance = common::instance(a.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&common::resolve_config(&a.rig))?;
-    let cfg = vsj_nodes::inverter::InverterConfig::load(&common::resolve_config(&a.config))?;
+    let instance = vsj_main::instance(a.instance.as_deref())?;
+    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&a.rig))?;
+    let cfg = vsj_nodes::inverter::InverterConfig::load(&vsj_main::resolve_config(&a.config))?;
     vsj_nodes::inverter::run(&instance, &rig, &cfg)?;
     Ok(())
 }

@@ -5,9 +5,6 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Parser;
 
-#[path = "../common.rs"]
-mod common;
-
 /// Bridge the rig's serial line and the vsj bus: sensor frames become SensorSamples, the
 /// active controller's TorqueCommands become command frames, with a safety hold when a
 /// command is late.
@@ -29,15 +26,15 @@ struct Args {
 }
 
 fn main() {
-    common::init_tracing();
+    vsj_main::init_tracing();
     if let Err(e) = run(Args::parse()) {
-        common::exit_with(&e);
+        vsj_main::exit_with(&e);
     }
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let instance = common::instance(args.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&common::resolve_config(&args.rig))?;
+    let instance = vsj_main::instance(args.instance.as_deref())?;
+    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&args.rig))?;
     let summary = vsj_nodes::io::run(vsj_nodes::io::IoOptions {
         instance,
         rig,

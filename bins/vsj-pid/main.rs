@@ -5,9 +5,6 @@ use std::path::PathBuf;
 use clap::Parser;
 use vsj_nodes::pid::{ControllerOptions, PidConfig, fresh_controller_id};
 
-#[path = "../common.rs"]
-mod common;
-
 /// Track the inverter's motor references with two PID loops, one TorqueCommand per
 /// SensorSample. Starts in standby and asks vsj-io to activate it (unless `--standby`).
 #[derive(Debug, Parser)]
@@ -35,18 +32,18 @@ struct Args {
 }
 
 fn main() {
-    common::init_tracing();
+    vsj_main::init_tracing();
     if let Err(e) = run(Args::parse()) {
-        common::exit_with(&e);
+        vsj_main::exit_with(&e);
     }
 }
 
 fn run(a: Args) -> anyhow::Result<()> {
-    let instance = common::instance(a.instance.as_deref())?;
-    let rig_file = common::resolve_config(&a.rig);
+    let instance = vsj_main::instance(a.instance.as_deref())?;
+    let rig_file = vsj_main::resolve_config(&a.rig);
     let rig = vsj_model::RigParams::load(&rig_file)?;
     let gains_file = match &a.gains {
-        Some(g) => common::resolve_config(g),
+        Some(g) => vsj_main::resolve_config(g),
         None => rig.control.pid_gains_path(&rig_file),
     };
     let cfg = PidConfig::load_for(&gains_file, &rig)?;

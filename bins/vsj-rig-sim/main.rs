@@ -8,9 +8,6 @@ use anyhow::Context;
 use clap::Parser;
 use vsj_nodes::rig_sim::{self, RigSimOptions};
 
-#[path = "../common.rs"]
-mod common;
-
 /// The simulated rig firmware on a pseudo-terminal: one sensor frame per cycle, paced at
 /// the rig file's baud rate; command frames drive the simulated motors.
 #[derive(Debug, Parser)]
@@ -46,9 +43,9 @@ fn parse_probability(s: &str) -> Result<f64, String> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    let instance = common::instance(cli.instance.as_deref()).context("--instance")?;
-    let rig = vsj_model::RigParams::load(&common::resolve_config(&cli.rig)).context("rig file")?;
-    let sim_file = common::resolve_config(&cli.sim);
+    let instance = vsj_main::instance(cli.instance.as_deref()).context("--instance")?;
+    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&cli.rig)).context("rig file")?;
+    let sim_file = vsj_main::resolve_config(&cli.sim);
     let mut sim = vsj_sim::SimConfig::load(&sim_file).context("simulator file")?;
     if let Some(rate) = cli.frame_rate {
         anyhow::ensure!(
@@ -72,8 +69,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() {
-    common::init_tracing();
+    vsj_main::init_tracing();
     if let Err(e) = run(Cli::parse()) {
-        common::exit_with(&e);
+        vsj_main::exit_with(&e);
     }
 }

@@ -1,7 +1,5 @@
 //! Argument parsing shared by the subcommands.
 
-use std::path::{Path, PathBuf};
-
 use serde::Serialize;
 
 /// How results are printed.
@@ -52,18 +50,7 @@ pub fn parse_finite(s: &str) -> Result<f64, String> {
     }
 }
 
-/// A config path as given, or, when it is the relative default and does not exist here,
-/// the same path in the source tree this binary was built from (so `vsj` works from any
-/// directory of a checkout).
-pub fn resolve_config(p: &Path) -> PathBuf {
-    if p.is_relative() && !p.exists() {
-        let in_tree = Path::new(env!("CARGO_MANIFEST_DIR")).join(p);
-        if in_tree.exists() {
-            return in_tree;
-        }
-    }
-    p.to_path_buf()
-}
+pub use vsj_main::resolve_config;
 
 #[cfg(test)]
 mod tests {
