@@ -23,8 +23,9 @@ use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use vsj_bus::client::SetpointClient;
 use vsj_bus::{
-    Bus, CycleWaiter, ExternalTorque, Instance, MotorReference, Publisher, SensorSample, SetpointStatus, SimTruth,
-    Subscriber, TorqueCommand, WaitMode, WaitOutcome, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
+    Bus, CycleWaiter, ExternalTorque, Instance, MotorReference, Publisher, SensorSample, SetpointReason,
+    SetpointStatus, SimTruth, Subscriber, TorqueCommand, WaitMode, WaitOutcome, WaitPolicy, WaitSource, Waited, Waiter,
+    monotonic_ns,
 };
 use vsj_control::{ExactInverter, JointTarget, MotorAngles};
 use vsj_ident::chirp::{LogChirp, corner_for_acceleration};
@@ -426,7 +427,7 @@ impl Lab {
             bail!(
                 "setpoint {:.2} deg, {stiffness} N m/rad rejected ({}); feasible there: {:.3}..{:.3} N m/rad",
                 theta_j.to_degrees(),
-                SetpointStatus::reason_name(s.reason),
+                SetpointReason::name_of(s.reason),
                 s.feasible_min,
                 s.feasible_max
             );
@@ -589,10 +590,7 @@ impl Lab {
                 Some(s) if s.is_accepted() => {
                     format!("joint held at {:.2} deg, {stiffness} N m/rad", theta_j.to_degrees())
                 }
-                Some(s) => format!(
-                    "the hold setpoint was rejected ({})",
-                    SetpointStatus::reason_name(s.reason)
-                ),
+                Some(s) => format!("the hold setpoint was rejected ({})", SetpointReason::name_of(s.reason)),
                 None => "the inverter did not answer the hold setpoint".into(),
             });
         }

@@ -6,7 +6,7 @@ use anyhow::{Context as _, bail};
 use clap::Args;
 use serde::Serialize;
 use vsj_bus::client::SetpointClient;
-use vsj_bus::{Bus, Instance, SetpointStatus};
+use vsj_bus::{Bus, Instance, SetpointReason};
 
 use crate::args::{Output, parse_angle, parse_finite};
 
@@ -48,7 +48,7 @@ pub fn setpoint(instance: &Instance, a: &SetpointArgs, out: Output) -> anyhow::R
     let v = SetpointOut {
         id,
         accepted: answer.is_accepted(),
-        reason: SetpointStatus::reason_name(answer.reason),
+        reason: SetpointReason::name_of(answer.reason),
         theta_j: a.theta_j,
         stiffness: a.stiffness,
         tau_e: a.tau_e,
@@ -70,15 +70,15 @@ pub fn setpoint(instance: &Instance, a: &SetpointArgs, out: Output) -> anyhow::R
         if out.json {
             println!("{}", serde_json::to_string(&v)?);
         }
-        let why = match answer.reason {
-            SetpointStatus::OUT_OF_RANGE => format!(
+        let why = match answer.reason() {
+            Ok(SetpointReason::OutOfRange) => format!(
                 "joint angle {:.2} deg is outside the joint range",
                 a.theta_j.to_degrees()
             ),
-            SetpointStatus::BELOW_FLOOR | SetpointStatus::ABOVE_CEILING => format!(
+            Ok(r @ (SetpointReason::BelowFloor | SetpointReason::AboveCeiling)) => format!(
                 "stiffness {} N m/rad is {} at {:.2} deg",
                 a.stiffness,
-                if answer.reason == SetpointStatus::BELOW_FLOOR {
+                if r == SetpointReason::BelowFloor {
                     "below the tension floor"
                 } else {
                     "above the motor limit"

@@ -5,8 +5,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use vsj_bus::{
-    Bus, Health, Instance, IoStatus, NodeLiveness, ProcessEntry, ProcessTable, SensorSample, SetpointStatus, SimTruth,
-    StiffnessEstimate, WaitOutcome,
+    Bus, Health, Instance, IoStatus, NodeLiveness, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
+    SetpointStatus, SimTruth, StiffnessEstimate, WaitOutcome,
 };
 
 use crate::args::Output;
@@ -217,7 +217,7 @@ pub fn status(instance: &Instance, out: Output) -> anyhow::Result<()> {
             stiffness: p.active_stiffness,
             last_id: p.setpoint_id,
             last_accepted: p.is_accepted(),
-            last_reason: SetpointStatus::reason_name(p.reason),
+            last_reason: SetpointReason::name_of(p.reason),
             feasible_min: p.feasible_min,
             feasible_max: p.feasible_max,
         }),

@@ -21,6 +21,7 @@
 use core::time::Duration;
 
 use crate::bus::{Bus, Publisher, Subscriber, sleep_unless_stopped};
+use crate::codes::SwapStage;
 use crate::error::{PortError, PublishError, ReceiveError};
 use crate::time::monotonic_ns;
 use crate::topic::Instance;
@@ -276,10 +277,10 @@ impl SwapClient {
             request,
             timeout,
             |s| s.request_id == id,
-            |s| s.stage == SwapStatus::DONE || s.stage == SwapStatus::FAILED,
+            |s| s.stage().is_ok_and(SwapStage::is_final),
             progress,
         )?;
-        if end.stage == SwapStatus::FAILED {
+        if end.stage() == Ok(SwapStage::Failed) {
             return Err(ClientError::Failed(end.message_str().to_string()));
         }
         Ok(end)

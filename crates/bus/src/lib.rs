@@ -72,6 +72,7 @@ mod admin;
 mod any;
 mod bus;
 pub mod client;
+mod codes;
 pub mod controller;
 mod error;
 mod rpc;
@@ -83,6 +84,7 @@ pub mod wait;
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
 pub use any::{AnySample, AnySubscriber};
 pub use bus::{Bus, Publisher, Subscriber, request_shutdown, shutdown_requested};
+pub use codes::{SetpointReason, SwapStage, UnknownCode};
 pub use error::{
     AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, ReceiveError, RpcError,
     Source, WaitError,

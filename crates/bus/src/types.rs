@@ -171,9 +171,8 @@ pub struct SetpointStatus {
     pub active_theta_j: f64,
     /// Stiffness now being tracked (the previous one if rejected), N m/rad.
     pub active_stiffness: f64,
-    /// Why: [`SetpointStatus::OK`], [`SetpointStatus::OUT_OF_RANGE`],
-    /// [`SetpointStatus::BELOW_FLOOR`], [`SetpointStatus::ABOVE_CEILING`] or
-    /// [`SetpointStatus::INVALID`].
+    /// Why: a [`SetpointReason`](crate::SetpointReason) code (see
+    /// [`SetpointStatus::reason()`]).
     pub reason: u32,
     /// 1 if the setpoint was accepted, 0 if rejected.
     pub accepted: u8,
@@ -183,34 +182,24 @@ pub struct SetpointStatus {
 }
 
 impl SetpointStatus {
-    /// `reason`: accepted.
-    pub const OK: u32 = 0;
-    /// `reason`: joint angle outside the joint limits.
-    pub const OUT_OF_RANGE: u32 = 1;
-    /// `reason`: stiffness below the feasible minimum (a string would go slack).
-    pub const BELOW_FLOOR: u32 = 2;
-    /// `reason`: stiffness above the feasible maximum (motor angle or torque limits).
-    pub const ABOVE_CEILING: u32 = 3;
-    /// `reason`: not a number, infinite, or otherwise malformed.
-    pub const INVALID: u32 = 4;
-
     /// Whether the setpoint was accepted.
     #[must_use]
     pub fn is_accepted(&self) -> bool {
         self.accepted != 0
     }
 
-    /// A short name for a `reason` code, for logs and the CLI.
-    #[must_use]
-    pub fn reason_name(reason: u32) -> &'static str {
-        match reason {
-            Self::OK => "ok",
-            Self::OUT_OF_RANGE => "out-of-range",
-            Self::BELOW_FLOOR => "below-floor",
-            Self::ABOVE_CEILING => "above-ceiling",
-            Self::INVALID => "invalid",
-            _ => "unknown",
-        }
+    /// Why, typed; [`UnknownCode`](crate::UnknownCode) for a value this build does not
+    /// know.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `reason` holds an unknown value.
+    pub fn reason(&self) -> Result<crate::SetpointReason, crate::UnknownCode> {
+        crate::SetpointReason::try_from(self.reason)
+    }
+
+    /// Sets `reason`.
+    pub fn set_reason(&mut self, reason: crate::SetpointReason) {
+        self.reason = reason.code();
     }
 }
 
@@ -984,7 +973,7 @@ pub struct SwapStatus {
     pub new_pid: u32,
     /// The old process's pid.
     pub old_pid: u32,
-    /// [`SwapStatus::STARTING`] ..= [`SwapStatus::FAILED`].
+    /// A [`SwapStage`](crate::SwapStage) code (see [`SwapStatus::stage()`]).
     pub stage: u32,
     /// Bytes of `message` used.
     pub message_len: u32,
@@ -1009,14 +998,13 @@ impl Default for SwapStatus {
 }
 
 impl SwapStatus {
-    /// The new process is starting (in standby).
-    pub const STARTING: u32 = 0;
-    /// vsj-io made the new controller active; the old one is being stopped.
-    pub const SWITCHED: u32 = 1;
-    /// Done: the old process is stopped.
-    pub const DONE: u32 = 2;
-    /// Nothing changed: the old controller is still active. See `message`.
-    pub const FAILED: u32 = 3;
+    /// The stage, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `stage` holds an unknown value.
+    pub fn stage(&self) -> Result<crate::SwapStage, crate::UnknownCode> {
+        crate::SwapStage::try_from(self.stage)
+    }
 
     /// Set the message (cut at a character boundary to fit).
     pub fn set_message(&mut self, text: &str) {
@@ -1034,18 +1022,6 @@ impl SwapStatus {
     pub fn message_str(&self) -> &str {
         let n = usize::try_from(self.message_len).unwrap_or(0).min(self.message.len());
         std::str::from_utf8(&self.message[..n]).unwrap_or("")
-    }
-
-    /// The stage's name.
-    #[must_use]
-    pub fn stage_name(stage: u32) -> &'static str {
-        match stage {
-            Self::STARTING => "starting",
-            Self::SWITCHED => "switched",
-            Self::DONE => "done",
-            Self::FAILED => "failed",
-            _ => "unknown",
-        }
     }
 }
 
@@ -1066,7 +1042,7 @@ impl Serialize for SwapStatus {
         use serde::ser::SerializeStruct;
         let mut st = s.serialize_struct("SwapStatus", 7)?;
         st.serialize_field("request_id", &self.request_id)?;
-        st.serialize_field("stage", Self::stage_name(self.stage))?;
+        st.serialize_field("stage", crate::SwapStage::name_of(self.stage))?;
         st.serialize_field("new_controller_id", &self.new_controller_id)?;
         st.serialize_field("switched_at_seq", &self.switched_at_seq)?;
         st.serialize_field("new_pid", &self.new_pid)?;

@@ -6,8 +6,8 @@ use std::collections::VecDeque;
 use std::fmt::Write as _;
 
 use vsj_bus::{
-    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate,
+    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
+    SetpointStatus, SimTruth, StiffnessEstimate,
 };
 
 /// No sensor sample for this long: the stack is shown as not running.
@@ -281,7 +281,7 @@ pub enum SendState {
     Rejected {
         /// The setpoint id.
         id: u64,
-        /// [`SetpointStatus::reason_name`].
+        /// [`SetpointReason::name_of`].
         reason: &'static str,
         /// The feasible stiffness range there, N m/rad.
         feasible: (f64, f64),
@@ -789,7 +789,7 @@ impl App {
                     s.stiffness
                 )
             });
-            let reason = SetpointStatus::reason_name(st.reason);
+            let reason = SetpointReason::name_of(st.reason);
             if st.setpoint_id == 0 {
                 // No setpoint received yet: the inverter offers the one it starts with.
                 let what = format!(
@@ -1360,7 +1360,7 @@ mod tests {
             setpoint_id: 42,
             feasible_min: 0.8,
             feasible_max: 6.2,
-            reason: SetpointStatus::BELOW_FLOOR,
+            reason: SetpointReason::BelowFloor.code(),
             accepted: 0,
             ..SetpointStatus::default()
         };
@@ -1412,7 +1412,7 @@ mod tests {
         let mut s = snap(200 * MS);
         s.setpoint_status.push(SetpointStatus {
             setpoint_id: sp2.id,
-            reason: SetpointStatus::ABOVE_CEILING,
+            reason: SetpointReason::AboveCeiling.code(),
             feasible_min: 0.5,
             feasible_max: 1.0,
             ..SetpointStatus::default()

@@ -7,8 +7,8 @@ use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 use vsj_bus::{
-    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate,
+    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
+    SetpointStatus, SimTruth, StiffnessEstimate,
 };
 use vsj_dash::app::{Action, App, AppConfig, Snapshot};
 use vsj_dash::ui;
@@ -181,7 +181,7 @@ fn live_app(control: bool, ascii: bool) -> App {
                 feasible_max: 6.2,
                 active_theta_j: 15f64.to_radians(),
                 active_stiffness: 2.5,
-                reason: SetpointStatus::OK,
+                reason: SetpointReason::Ok.code(),
                 accepted: 1,
                 ..SetpointStatus::default()
             });
@@ -375,7 +375,7 @@ fn rejected_setpoint_appears_in_the_event_log_with_reason_and_range() {
             feasible_max: 6.2,
             active_theta_j: 15f64.to_radians(),
             active_stiffness: 2.5,
-            reason: SetpointStatus::BELOW_FLOOR,
+            reason: SetpointReason::BelowFloor.code(),
             accepted: 0,
             ..SetpointStatus::default()
         });

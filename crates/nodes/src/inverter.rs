@@ -11,7 +11,8 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use vsj_bus::{
-    Bus, Health, Instance, JointSetpoint, MotorReference, SensorSample, SetpointStatus, WaitOutcome, monotonic_ns,
+    Bus, Health, Instance, JointSetpoint, MotorReference, SensorSample, SetpointReason, SetpointStatus, WaitOutcome,
+    monotonic_ns,
 };
 use vsj_control::{
     ExactInverter, InversionError, JointTarget, MotorAngles, PolyInverter, TrajectoryLimits, Transition,
@@ -301,19 +302,19 @@ pub fn status_for(
     match result {
         Ok(_) => {
             st.accepted = 1;
-            st.reason = SetpointStatus::OK;
+            st.set_reason(SetpointReason::Ok);
         }
-        Err(InversionError::OutOfRange { .. }) => st.reason = SetpointStatus::OUT_OF_RANGE,
+        Err(InversionError::OutOfRange { .. }) => st.set_reason(SetpointReason::OutOfRange),
         Err(InversionError::Infeasible { stiffness, range, .. }) => {
-            st.reason = if *stiffness <= range.min {
-                SetpointStatus::BELOW_FLOOR
+            st.set_reason(if *stiffness <= range.min {
+                SetpointReason::BelowFloor
             } else {
-                SetpointStatus::ABOVE_CEILING
-            };
+                SetpointReason::AboveCeiling
+            });
             st.feasible_min = range.min;
             st.feasible_max = range.max;
         }
-        Err(_) => st.reason = SetpointStatus::INVALID,
+        Err(_) => st.set_reason(SetpointReason::Invalid),
     }
     st
 }

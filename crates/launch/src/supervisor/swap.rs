@@ -6,6 +6,7 @@
 
 #[allow(clippy::wildcard_imports)]
 use super::*;
+use vsj_bus::SwapStage;
 
 /// A make-before-break controller swap in progress.
 #[derive(Debug)]
@@ -40,10 +41,10 @@ pub(super) struct Retiring {
 const SWAP_TIMEOUT: Duration = Duration::from_secs(10);
 
 impl Launcher {
-    fn swap_status(&self, request_id: u64, stage: u32, message: &str) -> SwapStatus {
+    fn swap_status(&self, request_id: u64, stage: SwapStage, message: &str) -> SwapStatus {
         let mut st = SwapStatus {
             request_id,
-            stage,
+            stage: stage.code(),
             stamp_ns: monotonic_ns(),
             ..SwapStatus::default()
         };
@@ -53,11 +54,11 @@ impl Launcher {
 
     fn publish_swap(&self, st: SwapStatus) {
         match st.stage {
-            SwapStatus::FAILED => warn!("swap {}: failed: {}", st.request_id, st.message_str()),
+            s if s == SwapStage::Failed.code() => warn!("swap {}: failed: {}", st.request_id, st.message_str()),
             _ => info!(
                 "swap {}: {}: {}",
                 st.request_id,
-                SwapStatus::stage_name(st.stage),
+                SwapStage::name_of(st.stage),
                 st.message_str()
             ),
         }
@@ -77,13 +78,13 @@ impl Launcher {
             if self.phase != Phase::Running {
                 self.publish_swap(self.swap_status(
                     r.id,
-                    SwapStatus::FAILED,
+                    SwapStage::Failed,
                     "the stack is not running (starting or stopping)",
                 ));
             } else if self.swap.is_some() {
-                self.publish_swap(self.swap_status(r.id, SwapStatus::FAILED, "another swap is in progress"));
+                self.publish_swap(self.swap_status(r.id, SwapStage::Failed, "another swap is in progress"));
             } else if let Err(why) = self.start_swap(&r, now) {
-                self.publish_swap(self.swap_status(r.id, SwapStatus::FAILED, &why));
+                self.publish_swap(self.swap_status(r.id, SwapStage::Failed, &why));
             }
         }
         self.advance_swap(now);
@@ -153,7 +154,7 @@ impl Launcher {
         .map_err(|e| e.to_string())?;
         let mut st = self.swap_status(
             r.id,
-            SwapStatus::STARTING,
+            SwapStage::Starting,
             &format!(
                 "{name}: started {} (pid {}) in standby as controller {controller_id}",
                 program.display(),
@@ -186,7 +187,7 @@ impl Launcher {
             let _ = sw.child.wait();
             let mut st = self.swap_status(
                 sw.request_id,
-                SwapStatus::FAILED,
+                SwapStage::Failed,
                 &format!("{why}; the old controller stays active"),
             );
             st.old_pid = sw.old_pid;
@@ -265,7 +266,7 @@ impl Launcher {
             "{name}: controller {} (pid {new_pid}) active from cycle {}; stopping the old one (pid {})",
             sw.controller_id, response.switched_at_seq, sw.old_pid
         );
-        let mut st = self.swap_status(sw.request_id, SwapStatus::SWITCHED, &message);
+        let mut st = self.swap_status(sw.request_id, SwapStage::Switched, &message);
         st.new_pid = new_pid;
         st.old_pid = sw.old_pid;
         st.new_controller_id = sw.controller_id;
@@ -279,7 +280,7 @@ impl Launcher {
                 );
             }
             let mut done = st;
-            done.stage = SwapStatus::DONE;
+            done.stage = SwapStage::Done.code();
             self.retiring.push(Retiring {
                 name,
                 child,
