@@ -165,7 +165,7 @@ mod tests {
 
     #[test]
     fn names_print_as_strings() {
-        let h = AnySample::Health(Health::new("vsj-io", Health::RUNNING));
+        let h = AnySample::Health(Health::new("vsj-io", vsj_bus::HealthState::Running));
         assert!(format_sample(&h, false).starts_with("name=vsj-io pid="));
         let json: Value = serde_json::from_str(&format_sample(&h, true)).unwrap();
         assert_eq!(json["name"], "vsj-io");

@@ -4,6 +4,7 @@ use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
+use vsj_bus::HealthState;
 use vsj_bus::{
     Bus, Health, Instance, IoStatus, NodeLiveness, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
     SetpointStatus, SimTruth, StiffnessEstimate, WaitOutcome,
@@ -297,7 +298,7 @@ fn process_out(instance: &Instance, e: &ProcessEntry, healths: &[Health]) -> Pro
         state: ProcessEntry::state_name(e.state),
         restarts: e.restarts,
         role: ProcessEntry::role_name(e.role),
-        health: health.map(Health::state_name),
+        health: health.map(HealthState::name_of),
         last_exit,
         log: vsj_launch::log_file(instance, e.name_str()).display().to_string(),
     }

@@ -107,6 +107,24 @@ wire_code! {
     }
 }
 
+wire_code! {
+    /// What a process says of itself ([`Health::state`](crate::Health::state)).
+    pub enum HealthState: u8 {
+        /// Initialising.
+        Starting = 0 => "starting",
+        /// Doing its job (non-controllers).
+        Running = 1 => "running",
+        /// A controller computing commands that vsj-io does not apply yet.
+        Standby = 2 => "standby",
+        /// The controller whose commands vsj-io applies.
+        Active = 3 => "active",
+        /// Shutting down.
+        Stopping = 4 => "stopping",
+        /// Stopped working because of an error.
+        Fault = 5 => "fault",
+    }
+}
+
 impl SwapStage {
     /// Whether the swap is over (done or failed).
     #[must_use]

@@ -22,6 +22,7 @@
 //! # Ok(()) }
 //! ```
 
+use crate::HealthState;
 use core::time::Duration;
 
 use crate::bus::{Bus, Publisher, Subscriber};
@@ -249,7 +250,7 @@ impl ControllerNode {
         let client = bus.activate_client()?;
         // Samples queued before the first wait would not wake us.
         sensors.drain(|_| {})?;
-        let mut health = Health::new(name, Health::STANDBY);
+        let mut health = Health::new(name, HealthState::Standby);
         health.controller_id = id;
         let mut node = ControllerNode {
             name: name.to_string(),
@@ -430,7 +431,7 @@ impl ControllerNode {
             let (s, arrival) = match self.cycle_wait.wait(&mut source, timeout)? {
                 Waited::Interrupted => {
                     self.give_up_realtime_priority();
-                    self.health.state = Health::STOPPING;
+                    self.health.state = HealthState::Stopping.code();
                     self.publish_health();
                     tracing::info!(
                         "{}: sample waits ({}): {}",
@@ -511,7 +512,11 @@ impl ControllerNode {
         // answer, so that the move never delays one.
         self.place_for(cycle.active);
         self.answered += 1;
-        let state = if cycle.active { Health::ACTIVE } else { Health::STANDBY };
+        let state = if cycle.active {
+            HealthState::Active.code()
+        } else {
+            HealthState::Standby.code()
+        };
         self.health.cycles += 1;
         if state != self.health.state || monotonic_ns().saturating_sub(self.last_health_ns) > 100_000_000 {
             self.health.state = state;

@@ -363,8 +363,7 @@ pub struct Health {
     pub name: [u8; 32],
     /// Operating-system process id.
     pub pid: u32,
-    /// [`Health::STARTING`], [`Health::RUNNING`], [`Health::STANDBY`],
-    /// [`Health::ACTIVE`], [`Health::STOPPING`] or [`Health::FAULT`].
+    /// A [`HealthState`](crate::HealthState) code (see [`Health::state()`]).
     pub state: u8,
     /// Zero.
     #[serde(skip)]
@@ -431,26 +430,13 @@ impl WaitReport {
 }
 
 impl Health {
-    /// `state`: initialising.
-    pub const STARTING: u8 = 0;
-    /// `state`: doing its job (non-controllers).
-    pub const RUNNING: u8 = 1;
-    /// `state`: a controller computing commands that vsj-io does not apply yet.
-    pub const STANDBY: u8 = 2;
-    /// `state`: the controller whose commands vsj-io applies.
-    pub const ACTIVE: u8 = 3;
-    /// `state`: shutting down.
-    pub const STOPPING: u8 = 4;
-    /// `state`: stopped working because of an error.
-    pub const FAULT: u8 = 5;
-
     /// A health sample for `name` (truncated to 32 bytes at a character boundary)
     /// with the calling process's pid and the current time.
     #[must_use]
-    pub fn new(name: &str, state: u8) -> Self {
+    pub fn new(name: &str, state: crate::HealthState) -> Self {
         let mut health = Self {
             pid: std::process::id(),
-            state,
+            state: state.code(),
             stamp_ns: crate::monotonic_ns(),
             ..Self::default()
         };
@@ -480,18 +466,12 @@ impl Health {
         }
     }
 
-    /// A short name for a `state`, for logs and the CLI.
-    #[must_use]
-    pub fn state_name(state: u8) -> &'static str {
-        match state {
-            Self::STARTING => "starting",
-            Self::RUNNING => "running",
-            Self::STANDBY => "standby",
-            Self::ACTIVE => "active",
-            Self::STOPPING => "stopping",
-            Self::FAULT => "fault",
-            _ => "unknown",
-        }
+    /// The state, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `state` holds an unknown value.
+    pub fn state(&self) -> Result<crate::HealthState, crate::UnknownCode> {
+        crate::HealthState::try_from(self.state)
     }
 }
 
@@ -1082,7 +1062,7 @@ mod tests {
 
     #[test]
     fn health_name_round_trips_and_truncates_at_char_boundary() {
-        let h = Health::new("vsj-pid", Health::STANDBY);
+        let h = Health::new("vsj-pid", crate::HealthState::Standby);
         assert_eq!(h.name_str(), "vsj-pid");
         assert_eq!(h.pid, std::process::id());
 

@@ -9,6 +9,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use vsj_bus::HealthState;
 
 use vsj_bus::*;
 
@@ -302,7 +303,7 @@ fn any_subscriber_echoes_by_topic_name() {
         let waiter = sub.waiter().unwrap();
         let publisher = bus.publisher::<Health>().unwrap();
         publisher
-            .publish_and_notify(Health::new("vsj-io", Health::RUNNING))
+            .publish_and_notify(Health::new("vsj-io", HealthState::Running))
             .unwrap();
         assert_ne!(waiter.wait(Duration::from_secs(10)).unwrap(), WaitOutcome::Interrupted);
         let mut got = Vec::new();
@@ -313,7 +314,7 @@ fn any_subscriber_echoes_by_topic_name() {
             panic!("{:?}", got[0])
         };
         assert_eq!(h.name_str(), "vsj-io");
-        assert_eq!(Health::state_name(h.state), "running");
+        assert_eq!(HealthState::name_of(h.state), "running");
     }
     cleanup.finish();
 }

@@ -4,6 +4,7 @@
 
 use std::collections::VecDeque;
 use std::fmt::Write as _;
+use vsj_bus::HealthState;
 
 use vsj_bus::{
     Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
@@ -706,7 +707,7 @@ impl App {
         for h in &snap.health {
             match self.health.iter_mut().find(|(o, _)| o.pid == h.pid) {
                 Some((o, seen)) => {
-                    if o.state != h.state && h.state == Health::FAULT {
+                    if o.state != h.state && h.state == HealthState::Fault.code() {
                         let (name, pid) = (h.name_str().to_owned(), h.pid);
                         *o = *h;
                         *seen = snap.now_ns;
@@ -717,7 +718,7 @@ impl App {
                     *seen = snap.now_ns;
                 }
                 None => {
-                    if h.state == Health::FAULT {
+                    if h.state == HealthState::Fault.code() {
                         self.log(
                             Severity::Error,
                             format!("{} (pid {}) reports a fault", h.name_str(), h.pid),
@@ -1093,8 +1094,8 @@ impl App {
             match h {
                 Some(h) if h.controller_id != 0 => (
                     h.controller_id,
-                    h.controller_id == active || h.state == Health::ACTIVE,
-                    h.controller_id != active && h.state == Health::STANDBY,
+                    h.controller_id == active || h.state == HealthState::Active.code(),
+                    h.controller_id != active && h.state == HealthState::Standby.code(),
                 ),
                 _ => (0, false, false),
             }
@@ -1113,10 +1114,10 @@ impl App {
                         name: e.name_str().to_owned(),
                         pid: e.pid,
                         state: ProcessEntry::state_name(e.state),
-                        bad: e.state == ProcessEntry::FAILED || health_state == Some(Health::FAULT),
+                        bad: e.state == ProcessEntry::FAILED || health_state == Some(HealthState::Fault.code()),
                         restarts: Some(e.restarts),
                         role: Some(ProcessEntry::role_name(e.role)),
-                        health: health_state.map(Health::state_name),
+                        health: health_state.map(HealthState::name_of),
                         controller_id,
                         active: is_active,
                         standby,
@@ -1132,11 +1133,11 @@ impl App {
                 ProcessRow {
                     name: h.name_str().to_owned(),
                     pid: h.pid,
-                    state: Health::state_name(h.state),
-                    bad: h.state == Health::FAULT,
+                    state: HealthState::name_of(h.state),
+                    bad: h.state == HealthState::Fault.code(),
                     restarts: None,
                     role: None,
-                    health: Some(Health::state_name(h.state)),
+                    health: Some(HealthState::name_of(h.state)),
                     controller_id,
                     active: is_active,
                     standby,

@@ -4,6 +4,7 @@
 //! stack that comes back (even after its shared memory was cleaned up) is seen again.
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use vsj_bus::HealthState;
 
 use vsj_bus::{
     Bus, Health, Instance, IoStatus, JointSetpoint, MotorReference, ProcessTable, Publisher, SensorSample,
@@ -107,7 +108,7 @@ impl Feed {
             last_sensor: None,
             last_health: None,
             error: None,
-            health: Health::new(NODE_NAME, Health::RUNNING),
+            health: Health::new(NODE_NAME, HealthState::Running),
         }
     }
 

@@ -6,6 +6,7 @@ use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
+use vsj_bus::HealthState;
 use vsj_bus::{
     Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
     SetpointStatus, SimTruth, StiffnessEstimate,
@@ -164,8 +165,10 @@ fn live_app(control: bool, ascii: bool) -> App {
         });
         if tick % 3 == 0 {
             s.io.push(io_status(false));
-            s.health.push(health("vsj-pid", 1004, Health::ACTIVE, ACTIVE_ID));
-            s.health.push(health("vsj-pid", 1005, Health::STANDBY, STANDBY_ID));
+            s.health
+                .push(health("vsj-pid", 1004, HealthState::Active.code(), ACTIVE_ID));
+            s.health
+                .push(health("vsj-pid", 1005, HealthState::Standby.code(), STANDBY_ID));
             s.processes = Some(table());
         }
         if tick == 1 {

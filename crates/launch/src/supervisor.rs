@@ -10,6 +10,7 @@ use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use vsj_bus::HealthState;
 
 use tracing::{debug, error, info, warn};
 use vsj_bus::controller::{CONTROLLER_ID_ENV, STANDBY_ENV};
@@ -278,7 +279,8 @@ pub fn describe_exit(status: ExitStatus) -> String {
 }
 
 fn is_ready_health(state: u8) -> bool {
-    matches!(state, Health::RUNNING | Health::STANDBY | Health::ACTIVE)
+    HealthState::try_from(state)
+        .is_ok_and(|s| matches!(s, HealthState::Running | HealthState::Standby | HealthState::Active))
 }
 
 /// Starts, supervises and stops one instance's process set.
@@ -645,7 +647,7 @@ impl Launcher {
                 debug!(
                     "{}: health {} ({})",
                     p.spec.name,
-                    Health::state_name(h.state),
+                    HealthState::name_of(h.state),
                     h.name_str()
                 );
                 p.health = Some(h.state);
@@ -930,11 +932,11 @@ impl Launcher {
         let mut health = Health::new(
             LAUNCHER_NODE,
             if self.phase == Phase::Stopping {
-                Health::STOPPING
+                HealthState::Stopping
             } else if self.phase == Phase::Starting {
-                Health::STARTING
+                HealthState::Starting
             } else {
-                Health::RUNNING
+                HealthState::Running
             },
         );
         health.cycles = self.steps;

@@ -2,8 +2,9 @@
 //! flagged valid or not (see `vsj_control::estimator`).
 
 use std::time::Duration;
+use vsj_bus::HealthState;
 
-use vsj_bus::{Bus, Health, Instance, SensorSample, StiffnessEstimate, WaitOutcome, monotonic_ns};
+use vsj_bus::{Bus, Instance, SensorSample, StiffnessEstimate, WaitOutcome, monotonic_ns};
 use vsj_control::{LowPass, OnlineStiffness, force_model_stiffness, position_model_stiffness};
 use vsj_model::{JointModel, RigParams};
 
@@ -82,7 +83,7 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
     let bus = Bus::open(instance, "vsj-estimator")?;
     let sensors = bus.subscriber::<SensorSample>()?;
     let out = bus.publisher::<StiffnessEstimate>()?;
-    let mut health = HealthReporter::new(&bus, "vsj-estimator", Health::RUNNING)?;
+    let mut health = HealthReporter::new(&bus, "vsj-estimator", HealthState::Running)?;
     let mut est = Estimators::new(rig, 1e-3);
     // Off the critical path: wake every 10 ms and process the batch, rather than waking
     // with the controller on every sample (the sensor topic buffers ~1 s).
@@ -104,6 +105,6 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
         }
         health.tick();
     }
-    health.set_state(Health::STOPPING);
+    health.set_state(HealthState::Stopping);
     Ok(())
 }

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use vsj_bus::{Bus, Health, PortError, Publisher, monotonic_ns};
+use vsj_bus::{Bus, Health, HealthState, PortError, Publisher, monotonic_ns};
 
 /// Publishes this process's [`Health`] at most every `period`, and at once on a state change.
 #[derive(Debug)]
@@ -15,7 +15,7 @@ pub struct HealthReporter {
 
 impl HealthReporter {
     /// A reporter for process `name` (e.g. `"vsj-io"`), starting in `state`.
-    pub fn new(bus: &Bus, name: &str, state: u8) -> Result<HealthReporter, PortError> {
+    pub fn new(bus: &Bus, name: &str, state: HealthState) -> Result<HealthReporter, PortError> {
         let mut r = HealthReporter {
             publisher: bus.publisher::<Health>()?,
             health: Health::new(name, state),
@@ -32,9 +32,9 @@ impl HealthReporter {
     }
 
     /// Set the state; publishes at once if it changed.
-    pub fn set_state(&mut self, state: u8) {
-        if self.health.state != state {
-            self.health.state = state;
+    pub fn set_state(&mut self, state: HealthState) {
+        if self.health.state != state.code() {
+            self.health.state = state.code();
             self.publish_now();
         }
     }

@@ -8,10 +8,11 @@
 
 use std::path::Path;
 use std::time::Duration;
+use vsj_bus::HealthState;
 
 use serde::{Deserialize, Serialize};
 use vsj_bus::{
-    Bus, Health, Instance, JointSetpoint, MotorReference, SensorSample, SetpointReason, SetpointStatus, WaitOutcome,
+    Bus, Instance, JointSetpoint, MotorReference, SensorSample, SetpointReason, SetpointStatus, WaitOutcome,
     monotonic_ns,
 };
 use vsj_control::{
@@ -383,7 +384,7 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
     let mut waiter = vsj_bus::Waiter::new()?;
     waiter.watch(&sensors)?;
     waiter.watch(&setpoints)?;
-    let mut health = HealthReporter::new(&bus, "vsj-inverter", Health::RUNNING)?;
+    let mut health = HealthReporter::new(&bus, "vsj-inverter", HealthState::Running)?;
     let joint = rig.joint();
     let mut now_us = 0u64;
     let mut last_setpoint_id = None;
@@ -540,7 +541,7 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
         }
         health.cycle();
     }
-    health.set_state(Health::STOPPING);
+    health.set_state(HealthState::Stopping);
     Ok(())
 }
 

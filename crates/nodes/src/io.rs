@@ -13,10 +13,11 @@ use std::io::ErrorKind;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use vsj_bus::HealthState;
 
 use serial2::SerialPort;
 use vsj_bus::{
-    ActivateResponse, ActivateServer, Arrival, Bus, CycleTiming, CycleWaiter, Health, Instance, IoStatus, Publisher,
+    ActivateResponse, ActivateServer, Arrival, Bus, CycleTiming, CycleWaiter, Instance, IoStatus, Publisher,
     SensorSample, Subscriber, TorqueCommand, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
 };
 use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
@@ -882,7 +883,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         guard: crate::guard::DeadlineGuard::start(),
         last_boost_warning: None,
         activate: bus.activate_server()?,
-        health: HealthReporter::new(&bus, "vsj-io", Health::STARTING)?,
+        health: HealthReporter::new(&bus, "vsj-io", HealthState::Starting)?,
         decoder: vsj_wire::Decoder::new(),
         frames: Vec::with_capacity(64),
         out: [0; vsj_wire::MAX_FRAME_LEN],
@@ -934,7 +935,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         b.summary.connects += 1;
         b.port_state = PortState::Connected;
         b.reset_link_state();
-        b.health.set_state(Health::RUNNING);
+        b.health.set_state(HealthState::Running);
         tracing::info!("port {} open", path.display());
         b.publish_status();
         let mut last_frame = Instant::now();
@@ -1030,12 +1031,12 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         // it. Forget the hold target: positions will be re-read after reconnecting.
         b.port_state = PortState::Lost;
         b.hold.active = false;
-        b.health.set_state(Health::FAULT);
+        b.health.set_state(HealthState::Fault);
         b.publish_status();
         backoff = Backoff::new();
         let _ = bus.sleep(backoff.step());
     }
-    b.health.set_state(Health::STOPPING);
+    b.health.set_state(HealthState::Stopping);
     b.publish_status();
     tracing::info!(
         "frame waits ({}): {}; command waits: {}; deadline guard raised vsj-io {} times",

@@ -41,10 +41,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use vsj_bus::HealthState;
 
 use serial2::SerialPort;
 use tracing::{debug, error, info, warn};
-use vsj_bus::{Bus, ExternalTorque, Health, Instance, OpenError, Pacer, PortError, SimTruth, WaitPolicy, monotonic_ns};
+use vsj_bus::{Bus, ExternalTorque, Instance, OpenError, Pacer, PortError, SimTruth, WaitPolicy, monotonic_ns};
 use vsj_model::RigParams;
 use vsj_sim::{Rig, SimConfig, Truth};
 use vsj_wire::{COMMAND_FRAME_LEN, CommandFrame, DecodeError, Decoder, Frame, Header, SENSOR_FRAME_LEN};
@@ -290,7 +291,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     let bus = Bus::open(&instance, NODE_NAME)?;
     let truth_pub = bus.publisher::<SimTruth>()?;
     let ext_sub = bus.subscriber::<ExternalTorque>()?;
-    let mut health = HealthReporter::new(&bus, NODE_NAME, Health::STARTING)?;
+    let mut health = HealthReporter::new(&bus, NODE_NAME, HealthState::Starting)?;
 
     let link_guard = LinkGuard::install(&link, &slave_path)?;
     announce(&slave_path, &link);
@@ -343,9 +344,9 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         stalled: false,
         summary: RigSimSummary::default(),
     };
-    health.set_state(Health::RUNNING);
+    health.set_state(HealthState::Running);
     sim_loop.run(&bus, &truth_pub, &ext_sub, &mut health);
-    health.set_state(Health::STOPPING);
+    health.set_state(HealthState::Stopping);
 
     let summary = sim_loop.finish(&stop, reader);
     drop(link_guard);

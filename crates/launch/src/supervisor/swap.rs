@@ -4,8 +4,9 @@
 //! published as a `SwapStatus`. Driven by [`Launcher::step`] (`poll_swaps`), never
 //! blocking for more than one short activation attempt.
 
-#[allow(clippy::wildcard_imports)]
 use super::*;
+#[allow(clippy::wildcard_imports)]
+use vsj_bus::HealthState;
 use vsj_bus::SwapStage;
 
 /// A make-before-break controller swap in progress.
@@ -211,12 +212,15 @@ impl Launcher {
             let why = format!(
                 "the new controller was not ready within {} s (health {:?}; see {})",
                 SWAP_TIMEOUT.as_secs(),
-                sw.health.map(Health::state_name),
+                sw.health.map(HealthState::name_of),
                 self.procs[sw.slot].log.display()
             );
             return self.fail_swap(&why);
         }
-        if !matches!(sw.health, Some(Health::STANDBY | Health::ACTIVE)) {
+        if !sw
+            .health
+            .is_some_and(|h| matches!(HealthState::try_from(h), Ok(HealthState::Standby | HealthState::Active)))
+        {
             return;
         }
         if self.activate.is_none() {
