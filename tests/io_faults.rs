@@ -6,6 +6,7 @@
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use vsj_bus::PortState;
 
 use serde_json::Value;
 use vsj_bus::{Bus, IoStatus, SensorSample, SimTruth};
@@ -123,7 +124,7 @@ fn a_killed_simulator_is_a_lost_port_and_vsj_io_reconnects_by_itself() {
         let _ = bus.sleep(Duration::from_millis(20));
         states
             .iter()
-            .any(|&p| p == IoStatus::LOST || p == IoStatus::RECONNECTING)
+            .any(|&p| p == PortState::Lost.code() || p == PortState::Reconnecting.code())
             .then_some(())
     });
     // The launcher restarts the simulator; vsj-io reconnects on its own.

@@ -2,6 +2,9 @@
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
+use vsj_bus::PortState;
+use vsj_bus::ProcessRole;
+use vsj_bus::ProcessState;
 
 use serde::Serialize;
 use vsj_bus::HealthState;
@@ -269,7 +272,7 @@ fn sensors_out(s: SensorSample) -> SensorsOut {
 
 fn io_out(s: IoStatus) -> IoOut {
     IoOut {
-        port: IoStatus::port_state_name(s.port_state),
+        port: PortState::name_of(s.port_state),
         rate_hz: s.rate_hz,
         hold: s.hold_active != 0,
         frames_ok: s.frames_ok,
@@ -295,9 +298,9 @@ fn process_out(instance: &Instance, e: &ProcessEntry, healths: &[Health]) -> Pro
     ProcessOut {
         name: e.name_str().to_owned(),
         pid: e.pid,
-        state: ProcessEntry::state_name(e.state),
+        state: ProcessState::name_of(e.state),
         restarts: e.restarts,
-        role: ProcessEntry::role_name(e.role),
+        role: ProcessRole::name_of(e.role),
         health: health.map(HealthState::name_of),
         last_exit,
         log: vsj_launch::log_file(instance, e.name_str()).display().to_string(),

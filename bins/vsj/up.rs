@@ -5,11 +5,12 @@ use std::io::{IsTerminal as _, Write as _};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use vsj_bus::ProcessState;
 
 use anyhow::Context as _;
 use clap::Args;
 use serde::Serialize;
-use vsj_bus::{Instance, IoStatus, ProcessEntry, ProcessTable, SensorSample, Subscriber};
+use vsj_bus::{Instance, IoStatus, ProcessTable, SensorSample, Subscriber};
 use vsj_launch::{LaunchConfig, LaunchOptions, Launcher};
 
 use crate::args::{Output, resolve_config};
@@ -236,8 +237,8 @@ impl StatusView {
             if i > 0 {
                 line.push_str(" | ");
             }
-            let state = ProcessEntry::state_name(e.state);
-            let state = if e.state == ProcessEntry::FAILED {
+            let state = ProcessState::name_of(e.state);
+            let state = if e.state == ProcessState::Failed.code() {
                 "FAILED"
             } else {
                 state
@@ -272,7 +273,7 @@ impl StatusView {
                 .iter()
                 .map(|e| ProcLine {
                     name: e.name_str(),
-                    state: ProcessEntry::state_name(e.state),
+                    state: ProcessState::name_of(e.state),
                     pid: e.pid,
                     restarts: e.restarts,
                 })

@@ -125,6 +125,73 @@ wire_code! {
     }
 }
 
+wire_code! {
+    /// Where the launcher has a process ([`ProcessEntry::state`](crate::ProcessEntry::state)).
+    pub enum ProcessState: u8 {
+        /// Started, not ready yet.
+        Starting = 0 => "starting",
+        /// Ready and running.
+        Running = 1 => "running",
+        /// Exited; waiting out the back-off before it is started again.
+        Restarting = 2 => "restarting",
+        /// Asked to stop (SIGTERM sent), not gone yet.
+        Stopping = 3 => "stopping",
+        /// Not running, and not going to be restarted (shutdown, or a clean exit its
+        /// restart policy does not restart).
+        Stopped = 4 => "stopped",
+        /// Given up on (too many restarts within the window, or it failed and its policy
+        /// does not restart it); the rest of the stack runs on without it.
+        Failed = 5 => "failed",
+        /// Not started yet (waiting for the processes it starts after).
+        Pending = 6 => "pending",
+    }
+}
+
+wire_code! {
+    /// What a process is for ([`ProcessEntry::role`](crate::ProcessEntry::role)); the
+    /// names are the launch file's `role` values.
+    pub enum ProcessRole: u8 {
+        /// Anything else.
+        Other = 0 => "other",
+        /// The rig simulator.
+        Sim = 1 => "sim",
+        /// The serial I/O bridge (vsj-io).
+        Io = 2 => "io",
+        /// A controller (sends torque commands).
+        Controller = 3 => "controller",
+        /// An estimator.
+        Estimator = 4 => "estimator",
+        /// A tool or an auxiliary process (inverter, logger, dashboard).
+        Tool = 5 => "tool",
+    }
+}
+
+wire_code! {
+    /// How a process's last run ended ([`ProcessEntry::last_exit_kind`](crate::ProcessEntry::last_exit_kind)).
+    pub enum ExitKind: u8 {
+        /// It has not exited yet.
+        None = 0 => "none",
+        /// It exited with the code in `last_exit`.
+        Code = 1 => "code",
+        /// It was killed by the signal in `last_exit`.
+        Signal = 2 => "signal",
+    }
+}
+
+wire_code! {
+    /// The state of vsj-io's serial port ([`IoStatus::port_state`](crate::IoStatus::port_state)).
+    pub enum PortState: u8 {
+        /// Not opened yet, or closed on shutdown.
+        Closed = 0 => "closed",
+        /// Frames arriving.
+        Connected = 1 => "connected",
+        /// No valid frame for longer than the link timeout.
+        Lost = 2 => "lost",
+        /// Reopening the port.
+        Reconnecting = 3 => "reconnecting",
+    }
+}
+
 impl SwapStage {
     /// Whether the swap is over (done or failed).
     #[must_use]

@@ -84,7 +84,7 @@ pub mod wait;
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
 pub use any::{AnySample, AnySubscriber};
 pub use bus::{Bus, Publisher, Subscriber, request_shutdown, shutdown_requested};
-pub use codes::{HealthState, SetpointReason, SwapStage, UnknownCode};
+pub use codes::{ExitKind, HealthState, PortState, ProcessRole, ProcessState, SetpointReason, SwapStage, UnknownCode};
 pub use error::{
     AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, ReceiveError, RpcError,
     Source, WaitError,

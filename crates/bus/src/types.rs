@@ -270,8 +270,8 @@ pub struct IoStatus {
     pub rate_hz: f64,
     /// 1 while the hold law is applied, else 0.
     pub hold_active: u8,
-    /// Serial link state: [`IoStatus::CLOSED`], [`IoStatus::CONNECTED`],
-    /// [`IoStatus::LOST`] or [`IoStatus::RECONNECTING`].
+    /// Serial link state: a [`PortState`](crate::PortState) code (see
+    /// [`IoStatus::port_state()`]).
     pub port_state: u8,
     /// Zero.
     #[serde(skip)]
@@ -279,25 +279,12 @@ pub struct IoStatus {
 }
 
 impl IoStatus {
-    /// `port_state`: not opened yet, or closed on shutdown.
-    pub const CLOSED: u8 = 0;
-    /// `port_state`: frames arriving.
-    pub const CONNECTED: u8 = 1;
-    /// `port_state`: no valid frame for longer than the link timeout.
-    pub const LOST: u8 = 2;
-    /// `port_state`: reopening the port.
-    pub const RECONNECTING: u8 = 3;
-
-    /// A short name for a `port_state`, for logs and the CLI.
-    #[must_use]
-    pub fn port_state_name(state: u8) -> &'static str {
-        match state {
-            Self::CLOSED => "closed",
-            Self::CONNECTED => "connected",
-            Self::LOST => "lost",
-            Self::RECONNECTING => "reconnecting",
-            _ => "unknown",
-        }
+    /// The port's state, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `port_state` holds an unknown value.
+    pub fn port_state(&self) -> Result<crate::PortState, crate::UnknownCode> {
+        crate::PortState::try_from(self.port_state)
     }
 }
 
@@ -555,19 +542,15 @@ pub struct ProcessEntry {
     /// Restarts since the launcher started (not counting the first start).
     pub restarts: u32,
     /// How the last run ended: the exit code if [`ProcessEntry::last_exit_kind`] is
-    /// [`ProcessEntry::EXIT_CODE`], the signal number if it is
-    /// [`ProcessEntry::EXIT_SIGNAL`], else 0.
+    /// [`ExitKind::Code`](crate::ExitKind::Code), the signal number if it is
+    /// [`ExitKind::Signal`](crate::ExitKind::Signal), else 0.
     pub last_exit: i32,
-    /// [`ProcessEntry::STARTING`], [`ProcessEntry::RUNNING`],
-    /// [`ProcessEntry::RESTARTING`], [`ProcessEntry::STOPPING`],
-    /// [`ProcessEntry::STOPPED`], [`ProcessEntry::FAILED`] or [`ProcessEntry::PENDING`].
+    /// A [`ProcessState`](crate::ProcessState) code (see [`ProcessEntry::state()`]).
     pub state: u8,
-    /// What the process is for: [`ProcessEntry::ROLE_OTHER`], [`ProcessEntry::ROLE_SIM`],
-    /// [`ProcessEntry::ROLE_IO`], [`ProcessEntry::ROLE_CONTROLLER`],
-    /// [`ProcessEntry::ROLE_ESTIMATOR`] or [`ProcessEntry::ROLE_TOOL`].
+    /// What the process is for: a [`ProcessRole`](crate::ProcessRole) code (see
+    /// [`ProcessEntry::role()`]).
     pub role: u8,
-    /// [`ProcessEntry::EXIT_NONE`] (has not exited yet), [`ProcessEntry::EXIT_CODE`] or
-    /// [`ProcessEntry::EXIT_SIGNAL`].
+    /// An [`ExitKind`](crate::ExitKind) code.
     pub last_exit_kind: u8,
     /// The [`Health::state`] last reported by the running child (matched by pid), or
     /// [`ProcessEntry::NO_HEALTH`] if it has reported none.
@@ -577,43 +560,6 @@ pub struct ProcessEntry {
 }
 
 impl ProcessEntry {
-    /// `state`: started, not ready yet.
-    pub const STARTING: u8 = 0;
-    /// `state`: ready and running.
-    pub const RUNNING: u8 = 1;
-    /// `state`: exited; waiting out the back-off before it is started again.
-    pub const RESTARTING: u8 = 2;
-    /// `state`: asked to stop (SIGTERM sent), not gone yet.
-    pub const STOPPING: u8 = 3;
-    /// `state`: not running, and not going to be restarted (shutdown, or a clean exit
-    /// its restart policy does not restart).
-    pub const STOPPED: u8 = 4;
-    /// `state`: given up on (too many restarts within the window, or it failed and its
-    /// policy does not restart it); the rest of the stack runs on without it.
-    pub const FAILED: u8 = 5;
-    /// `state`: not started yet (waiting for the processes it starts after).
-    pub const PENDING: u8 = 6;
-
-    /// `role`: anything else.
-    pub const ROLE_OTHER: u8 = 0;
-    /// `role`: the rig simulator.
-    pub const ROLE_SIM: u8 = 1;
-    /// `role`: the serial I/O bridge (vsj-io).
-    pub const ROLE_IO: u8 = 2;
-    /// `role`: a controller (sends torque commands).
-    pub const ROLE_CONTROLLER: u8 = 3;
-    /// `role`: an estimator.
-    pub const ROLE_ESTIMATOR: u8 = 4;
-    /// `role`: a tool or an auxiliary process (inverter, logger, dashboard).
-    pub const ROLE_TOOL: u8 = 5;
-
-    /// `last_exit_kind`: the process has not exited yet.
-    pub const EXIT_NONE: u8 = 0;
-    /// `last_exit_kind`: it exited with the code in `last_exit`.
-    pub const EXIT_CODE: u8 = 1;
-    /// `last_exit_kind`: it was killed by the signal in `last_exit`.
-    pub const EXIT_SIGNAL: u8 = 2;
-
     /// `health`: no health sample seen from the running child.
     pub const NO_HEALTH: u8 = 0xff;
 
@@ -621,9 +567,9 @@ impl ProcessEntry {
     /// if it has not exited (or `last_exit_kind` is a code this build does not know).
     #[must_use]
     pub fn last_exit_description(&self) -> Option<String> {
-        match self.last_exit_kind {
-            ProcessEntry::EXIT_CODE => Some(format!("exit status {}", self.last_exit)),
-            ProcessEntry::EXIT_SIGNAL => Some(format!("killed by {}", vsj_rt::signal_name(self.last_exit))),
+        match crate::ExitKind::try_from(self.last_exit_kind) {
+            Ok(crate::ExitKind::Code) => Some(format!("exit status {}", self.last_exit)),
+            Ok(crate::ExitKind::Signal) => Some(format!("killed by {}", vsj_rt::signal_name(self.last_exit))),
             _ => None,
         }
     }
@@ -639,34 +585,20 @@ impl ProcessEntry {
         name_from_bytes(&self.name)
     }
 
-    /// A short name for a `state`, for logs and the CLI.
-    #[must_use]
-    pub fn state_name(state: u8) -> &'static str {
-        match state {
-            Self::STARTING => "starting",
-            Self::RUNNING => "running",
-            Self::RESTARTING => "restarting",
-            Self::STOPPING => "stopping",
-            Self::STOPPED => "stopped",
-            Self::FAILED => "failed",
-            Self::PENDING => "pending",
-            _ => "unknown",
-        }
+    /// The state, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `state` holds an unknown value.
+    pub fn state(&self) -> Result<crate::ProcessState, crate::UnknownCode> {
+        crate::ProcessState::try_from(self.state)
     }
 
-    /// A short name for a `role`, for logs and the CLI (the spelling of the launch
-    /// file's `role` key).
-    #[must_use]
-    pub fn role_name(role: u8) -> &'static str {
-        match role {
-            Self::ROLE_OTHER => "other",
-            Self::ROLE_SIM => "sim",
-            Self::ROLE_IO => "io",
-            Self::ROLE_CONTROLLER => "controller",
-            Self::ROLE_ESTIMATOR => "estimator",
-            Self::ROLE_TOOL => "tool",
-            _ => "unknown",
-        }
+    /// The role, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `role` holds an unknown value.
+    pub fn role(&self) -> Result<crate::ProcessRole, crate::UnknownCode> {
+        crate::ProcessRole::try_from(self.role)
     }
 }
 
@@ -1099,7 +1031,7 @@ mod tests {
         };
         let mut e = ProcessEntry {
             pid: 42,
-            state: ProcessEntry::RUNNING,
+            state: crate::ProcessState::Running.code(),
             health: ProcessEntry::NO_HEALTH,
             ..ProcessEntry::default()
         };

@@ -5,6 +5,9 @@
 use std::collections::VecDeque;
 use std::fmt::Write as _;
 use vsj_bus::HealthState;
+use vsj_bus::PortState;
+use vsj_bus::ProcessRole;
+use vsj_bus::ProcessState;
 
 use vsj_bus::{
     Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
@@ -342,7 +345,7 @@ pub struct ProcessRow {
     pub pid: u32,
     /// Launcher state name, or the health state without a launcher.
     pub state: &'static str,
-    /// The launcher state is [`ProcessEntry::FAILED`] or the health is FAULT.
+    /// The launcher state is [`ProcessState::Failed.code()`] or the health is FAULT.
     pub bad: bool,
     /// Restarts (launcher only).
     pub restarts: Option<u32>,
@@ -640,14 +643,14 @@ impl App {
         if let Some(old) = self.io
             && old.port_state != new.port_state
         {
-            let name = IoStatus::port_state_name(new.port_state);
-            match new.port_state {
-                IoStatus::CONNECTED => self.log(Severity::Info, "serial port recovered (connected)".to_owned()),
-                IoStatus::LOST => self.log(Severity::Error, "serial port lost (no valid frame)".to_owned()),
+            let name = PortState::name_of(new.port_state);
+            match new.port_state() {
+                Ok(PortState::Connected) => self.log(Severity::Info, "serial port recovered (connected)".to_owned()),
+                Ok(PortState::Lost) => self.log(Severity::Error, "serial port lost (no valid frame)".to_owned()),
                 _ => self.log(Severity::Warn, format!("serial port {name}")),
             }
-        } else if self.io.is_none() && new.port_state != IoStatus::CONNECTED {
-            let name = IoStatus::port_state_name(new.port_state);
+        } else if self.io.is_none() && new.port_state != PortState::Connected.code() {
+            let name = PortState::name_of(new.port_state);
             self.log(Severity::Warn, format!("serial port {name}"));
         }
         if self.hold.is_none() && self.io.is_some_and(|o| o.hold_active != new.hold_active) {
@@ -692,13 +695,13 @@ impl App {
             return;
         }
         let exit = describe_exit(new);
-        match new.state {
-            ProcessEntry::FAILED => self.log(Severity::Error, format!("{name} FAILED, given up{exit}")),
-            ProcessEntry::RESTARTING => self.log(Severity::Error, format!("{name} died{exit}")),
-            ProcessEntry::STOPPED if old.state != ProcessEntry::STOPPING => {
+        match new.state() {
+            Ok(ProcessState::Failed) => self.log(Severity::Error, format!("{name} FAILED, given up{exit}")),
+            Ok(ProcessState::Restarting) => self.log(Severity::Error, format!("{name} died{exit}")),
+            Ok(ProcessState::Stopped) if old.state() != Ok(ProcessState::Stopping) => {
                 self.log(Severity::Warn, format!("{name} stopped{exit}"));
             }
-            ProcessEntry::STOPPING => self.log(Severity::Info, format!("{name} stopping")),
+            Ok(ProcessState::Stopping) => self.log(Severity::Info, format!("{name} stopping")),
             _ => {}
         }
     }
@@ -1113,10 +1116,10 @@ impl App {
                     ProcessRow {
                         name: e.name_str().to_owned(),
                         pid: e.pid,
-                        state: ProcessEntry::state_name(e.state),
-                        bad: e.state == ProcessEntry::FAILED || health_state == Some(HealthState::Fault.code()),
+                        state: ProcessState::name_of(e.state),
+                        bad: e.state == ProcessState::Failed.code() || health_state == Some(HealthState::Fault.code()),
                         restarts: Some(e.restarts),
-                        role: Some(ProcessEntry::role_name(e.role)),
+                        role: Some(ProcessRole::name_of(e.role)),
                         health: health_state.map(HealthState::name_of),
                         controller_id,
                         active: is_active,
@@ -1442,7 +1445,7 @@ mod tests {
         };
         let mut e = ProcessEntry {
             pid: 100,
-            state: ProcessEntry::RUNNING,
+            state: ProcessState::Running.code(),
             ..ProcessEntry::default()
         };
         e.set_name("io");
@@ -1451,13 +1454,13 @@ mod tests {
         s.processes = Some(table);
         app.update(s);
         assert!(app.events.is_empty());
-        table.entries[0].state = ProcessEntry::RESTARTING;
-        table.entries[0].last_exit_kind = ProcessEntry::EXIT_SIGNAL;
+        table.entries[0].state = ProcessState::Restarting.code();
+        table.entries[0].last_exit_kind = vsj_bus::ExitKind::Signal.code();
         table.entries[0].last_exit = 9;
         let mut s = snap(2 * MS);
         s.processes = Some(table);
         app.update(s);
-        table.entries[0].state = ProcessEntry::RUNNING;
+        table.entries[0].state = ProcessState::Running.code();
         table.entries[0].restarts = 1;
         table.entries[0].pid = 101;
         let mut s = snap(3 * MS);

@@ -14,9 +14,10 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::{self, Marker};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Cell, Chart, Clear, Dataset, GraphType, Paragraph, Row, Table, Widget, Wrap};
+use vsj_bus::PortState;
 
 use crate::app::{App, Link, SendState, Severity, TAUT_FORCE_N, clock_utc, short_id, tidy};
-use vsj_bus::{IoStatus, StiffnessEstimate};
+use vsj_bus::StiffnessEstimate;
 
 const HEADER_STYLE: Style = Style::new().fg(Color::Black).bg(Color::Cyan);
 const HEADER_NAME_STYLE: Style = Style::new()
@@ -501,9 +502,9 @@ pub fn render_loop(app: &App, area: Rect, buf: &mut Buffer) {
             } else {
                 Span::styled("off", OK_STYLE)
             };
-            let port_style = match io.port_state {
-                IoStatus::CONNECTED => OK_STYLE,
-                IoStatus::LOST => BAD_STYLE,
+            let port_style = match io.port_state() {
+                Ok(PortState::Connected) => OK_STYLE,
+                Ok(PortState::Lost) => BAD_STYLE,
                 _ => WARN_STYLE,
             };
             let misses_style = if io.deadline_misses > 0 {
@@ -530,7 +531,7 @@ pub fn render_loop(app: &App, area: Rect, buf: &mut Buffer) {
                     label("hold "),
                     hold,
                     label("  port "),
-                    Span::styled(IoStatus::port_state_name(io.port_state), port_style),
+                    Span::styled(PortState::name_of(io.port_state), port_style),
                 ]),
                 Line::from(vec![
                     label("frames "),

@@ -7,6 +7,9 @@ use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 use vsj_bus::HealthState;
+use vsj_bus::PortState;
+use vsj_bus::ProcessRole;
+use vsj_bus::ProcessState;
 use vsj_bus::{
     Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
     SetpointStatus, SimTruth, StiffnessEstimate,
@@ -49,35 +52,47 @@ fn table() -> ProcessTable {
         launcher_pid: 1000,
         ..ProcessTable::default()
     };
-    t.push(entry("rig-sim", 1001, ProcessEntry::RUNNING, 0, ProcessEntry::ROLE_SIM));
-    t.push(entry("io", 1002, ProcessEntry::RUNNING, 1, ProcessEntry::ROLE_IO));
+    t.push(entry(
+        "rig-sim",
+        1001,
+        ProcessState::Running.code(),
+        0,
+        ProcessRole::Sim.code(),
+    ));
+    t.push(entry(
+        "io",
+        1002,
+        ProcessState::Running.code(),
+        1,
+        ProcessRole::Io.code(),
+    ));
     t.push(entry(
         "inverter",
         1003,
-        ProcessEntry::RUNNING,
+        ProcessState::Running.code(),
         0,
-        ProcessEntry::ROLE_TOOL,
+        ProcessRole::Tool.code(),
     ));
     t.push(entry(
         "pid",
         1004,
-        ProcessEntry::RUNNING,
+        ProcessState::Running.code(),
         0,
-        ProcessEntry::ROLE_CONTROLLER,
+        ProcessRole::Controller.code(),
     ));
     t.push(entry(
         "pid-b",
         1005,
-        ProcessEntry::RUNNING,
+        ProcessState::Running.code(),
         0,
-        ProcessEntry::ROLE_CONTROLLER,
+        ProcessRole::Controller.code(),
     ));
     t.push(entry(
         "estimator",
         1006,
-        ProcessEntry::FAILED,
+        ProcessState::Failed.code(),
         5,
-        ProcessEntry::ROLE_ESTIMATOR,
+        ProcessRole::Estimator.code(),
     ));
     t
 }
@@ -123,7 +138,7 @@ fn io_status(hold: bool) -> IoStatus {
         latency_p99_ns: 48_000,
         rate_hz: 1000.0,
         hold_active: u8::from(hold),
-        port_state: IoStatus::CONNECTED,
+        port_state: PortState::Connected.code(),
         ..IoStatus::default()
     }
 }

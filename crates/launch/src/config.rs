@@ -4,10 +4,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
+use vsj_bus::ProcessRole;
 
 use serde::Deserialize;
 use vsj_bus::WaitMode;
-use vsj_bus::{MAX_PROCESSES, PROCESS_NAME_LEN, ProcessEntry};
+use vsj_bus::{MAX_PROCESSES, PROCESS_NAME_LEN};
 use vsj_model::config::{Checker, ConfigError, load_toml, parse_toml};
 
 /// A whole launch file.
@@ -248,12 +249,12 @@ impl Role {
     #[must_use]
     pub fn code(self) -> u8 {
         match self {
-            Role::Other => ProcessEntry::ROLE_OTHER,
-            Role::Sim => ProcessEntry::ROLE_SIM,
-            Role::Io => ProcessEntry::ROLE_IO,
-            Role::Controller => ProcessEntry::ROLE_CONTROLLER,
-            Role::Estimator => ProcessEntry::ROLE_ESTIMATOR,
-            Role::Tool => ProcessEntry::ROLE_TOOL,
+            Role::Other => ProcessRole::Other.code(),
+            Role::Sim => ProcessRole::Sim.code(),
+            Role::Io => ProcessRole::Io.code(),
+            Role::Controller => ProcessRole::Controller.code(),
+            Role::Estimator => ProcessRole::Estimator.code(),
+            Role::Tool => ProcessRole::Tool.code(),
         }
     }
 }

@@ -10,7 +10,9 @@ use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use vsj_bus::ExitKind;
 use vsj_bus::HealthState;
+use vsj_bus::ProcessState;
 
 use tracing::{debug, error, info, warn};
 use vsj_bus::controller::{CONTROLLER_ID_ENV, STANDBY_ENV};
@@ -226,7 +228,7 @@ struct Proc {
     /// The CPUs it is pinned to (`cpus` resolved on this machine); `None`: anywhere.
     cpus: Option<Vec<usize>>,
     log: PathBuf,
-    state: u8,
+    state: ProcessState,
     child: Option<Child>,
     started: Option<Instant>,
     started_ns: u64,
@@ -245,18 +247,18 @@ impl Proc {
 
     fn entry(&self) -> ProcessEntry {
         let (kind, code) = match self.last_exit {
-            None => (ProcessEntry::EXIT_NONE, 0),
+            None => (ExitKind::None.code(), 0),
             Some(s) => match (s.code(), s.signal()) {
-                (Some(c), _) => (ProcessEntry::EXIT_CODE, c),
-                (None, Some(sig)) => (ProcessEntry::EXIT_SIGNAL, sig),
-                (None, None) => (ProcessEntry::EXIT_NONE, 0),
+                (Some(c), _) => (ExitKind::Code.code(), c),
+                (None, Some(sig)) => (ExitKind::Signal.code(), sig),
+                (None, None) => (ExitKind::None.code(), 0),
             },
         };
         let mut e = ProcessEntry {
             pid: self.pid(),
             restarts: self.restarts,
             last_exit: code,
-            state: self.state,
+            state: self.state.code(),
             role: self.spec.role.code(),
             last_exit_kind: kind,
             health: self.health.unwrap_or(ProcessEntry::NO_HEALTH),
@@ -434,7 +436,7 @@ impl Launcher {
                 env,
                 cpus,
                 log: log_file(instance, &spec.name),
-                state: ProcessEntry::PENDING,
+                state: ProcessState::Pending,
                 child: None,
                 started: None,
                 started_ns: 0,
@@ -579,7 +581,7 @@ impl Launcher {
         }
         for i in 0..self.procs.len() {
             let p = &self.procs[i];
-            if p.state == ProcessEntry::RESTARTING && p.restart_at.is_some_and(|t| now >= t) {
+            if p.state == ProcessState::Restarting && p.restart_at.is_some_and(|t| now >= t) {
                 self.procs[i].restarts += 1;
                 if let Err(e) = self.spawn(i, now) {
                     error!("{e}");
@@ -695,7 +697,7 @@ impl Launcher {
             debug!("cleaned up {cleaned} dead node(s) after {} exited", p.spec.name);
         }
         if phase == Phase::Starting && !p.ever_ready {
-            p.state = ProcessEntry::FAILED;
+            p.state = ProcessState::Failed;
             return Err(LaunchError::ExitedWhileStarting {
                 process: p.spec.name.clone(),
                 status: what,
@@ -704,13 +706,13 @@ impl Launcher {
         }
         if !p.spec.restart.restarts(success) {
             if success {
-                p.state = ProcessEntry::STOPPED;
+                p.state = ProcessState::Stopped;
                 info!(
                     "{} (pid {pid}) exited ({what}); restart policy {:?}: not restarted",
                     p.spec.name, p.spec.restart
                 );
             } else {
-                p.state = ProcessEntry::FAILED;
+                p.state = ProcessState::Failed;
                 error!(
                     "{} (pid {pid}) FAILED ({what}); restart policy {:?}: not restarted; \
                      the stack runs on without it; see its log {}",
@@ -723,7 +725,7 @@ impl Launcher {
         }
         match p.budget.on_exit(now) {
             RestartDecision::Restart { attempt, delay } => {
-                p.state = ProcessEntry::RESTARTING;
+                p.state = ProcessState::Restarting;
                 p.restart_at = Some(now + delay);
                 warn!(
                     "{} (pid {pid}) exited ({what}); restarting in {} ms (restart {attempt} of at most {} \
@@ -736,7 +738,7 @@ impl Launcher {
                 );
             }
             RestartDecision::GiveUp { restarts_in_window } => {
-                p.state = ProcessEntry::FAILED;
+                p.state = ProcessState::Failed;
                 error!(
                     "{} (pid {pid}) exited ({what}) after {restarts_in_window} restart(s) within {} s: \
                      giving up, it is FAILED; the stack runs on without it; see its log {}",
@@ -751,7 +753,7 @@ impl Launcher {
 
     fn check_ready(&mut self, i: usize, now: Instant) -> Result<(), LaunchError> {
         let p = &mut self.procs[i];
-        if p.state != ProcessEntry::STARTING || p.child.is_none() {
+        if p.state != ProcessState::Starting || p.child.is_none() {
             return Ok(());
         }
         let ready = match p.spec.ready {
@@ -760,7 +762,7 @@ impl Launcher {
         };
         let since = p.started.map_or(Duration::ZERO, |t| now.saturating_duration_since(t));
         if ready {
-            p.state = ProcessEntry::RUNNING;
+            p.state = ProcessState::Running;
             p.ever_ready = true;
             self.changed = true;
             info!("{} is ready (pid {}, {} ms)", p.spec.name, p.pid(), since.as_millis());
@@ -774,7 +776,7 @@ impl Launcher {
             Ready::Started => "started",
         };
         if self.phase == Phase::Starting && !p.ever_ready {
-            p.state = ProcessEntry::FAILED;
+            p.state = ProcessState::Failed;
             return Err(LaunchError::NotReady {
                 process: p.spec.name.clone(),
                 timeout_ms: p.spec.ready_timeout_ms,
@@ -794,10 +796,10 @@ impl Launcher {
     }
 
     fn start_next(&mut self, now: Instant) -> Result<(), LaunchError> {
-        if self.procs.iter().any(|p| p.state == ProcessEntry::STARTING) {
+        if self.procs.iter().any(|p| p.state == ProcessState::Starting) {
             return Ok(());
         }
-        let Some(i) = self.procs.iter().position(|p| p.state == ProcessEntry::PENDING) else {
+        let Some(i) = self.procs.iter().position(|p| p.state == ProcessState::Pending) else {
             self.phase = Phase::Running;
             info!(
                 "instance {} is up: {} process(es) in {} ms",
@@ -812,8 +814,8 @@ impl Launcher {
                 continue;
             };
             match d.state {
-                ProcessEntry::RUNNING => {}
-                ProcessEntry::FAILED | ProcessEntry::STOPPED => {
+                ProcessState::Running => {}
+                ProcessState::Failed | ProcessState::Stopped => {
                     return Err(LaunchError::DependencyFailed {
                         process: self.procs[i].spec.name.clone(),
                         dependency: dep.clone(),
@@ -839,7 +841,7 @@ impl Launcher {
             &p.log,
         )?;
         p.child = Some(child);
-        p.state = ProcessEntry::STARTING;
+        p.state = ProcessState::Starting;
         p.started = Some(now);
         p.started_ns = monotonic_ns();
         p.restart_at = None;
@@ -897,12 +899,12 @@ impl Launcher {
     fn stop(&mut self, i: usize) {
         let p = &mut self.procs[i];
         match p.state {
-            ProcessEntry::PENDING | ProcessEntry::RESTARTING => {
-                p.state = ProcessEntry::STOPPED;
+            ProcessState::Pending | ProcessState::Restarting => {
+                p.state = ProcessState::Stopped;
                 self.changed = true;
             }
             _ if p.child.is_some() => {
-                p.state = ProcessEntry::STOPPING;
+                p.state = ProcessState::Stopping;
                 self.changed = true;
                 self.publish_if_due(Instant::now());
                 let status = self.terminate(i);
@@ -910,7 +912,7 @@ impl Launcher {
                 p.child = None;
                 p.health = None;
                 p.last_exit = status;
-                p.state = ProcessEntry::STOPPED;
+                p.state = ProcessState::Stopped;
                 self.changed = true;
                 self.publish_if_due(Instant::now());
             }
@@ -1187,7 +1189,7 @@ mod tests {
         };
         let mut e = ProcessEntry {
             pid: 42,
-            state: ProcessEntry::RUNNING,
+            state: ProcessState::Running.code(),
             role: crate::Role::Io.code(),
             health: ProcessEntry::NO_HEALTH,
             ..ProcessEntry::default()
@@ -1198,10 +1200,10 @@ mod tests {
         assert_eq!(json["launcher_pid"], 7);
         assert_eq!(json["processes"].as_array().map(Vec::len), Some(1));
         assert_eq!(json["processes"][0]["name"], "io");
-        assert_eq!(json["processes"][0]["role"], ProcessEntry::ROLE_IO);
+        assert_eq!(json["processes"][0]["role"], vsj_bus::ProcessRole::Io.code());
         let back: ProcessTable = serde_json::from_value(json).unwrap();
         assert_eq!(back, table);
-        assert_eq!(ProcessEntry::role_name(back.entries[0].role), "io");
+        assert_eq!(vsj_bus::ProcessRole::name_of(back.entries[0].role), "io");
     }
 
     #[test]

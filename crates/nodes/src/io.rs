@@ -14,6 +14,7 @@ use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use vsj_bus::HealthState;
+use vsj_bus::PortState;
 
 use serial2::SerialPort;
 use vsj_bus::{
@@ -186,24 +187,6 @@ impl WaitSource for Commands<'_> {
 
     fn clear(&mut self) -> Result<(), vsj_bus::WaitError> {
         self.waiter.clear()
-    }
-}
-
-/// The state of the serial port, as published in [`IoStatus::port_state`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum PortState {
-    Connected,
-    Lost,
-    Reconnecting,
-}
-
-impl PortState {
-    fn code(self) -> u8 {
-        match self {
-            PortState::Connected => IoStatus::CONNECTED,
-            PortState::Lost => IoStatus::LOST,
-            PortState::Reconnecting => IoStatus::RECONNECTING,
-        }
     }
 }
 

@@ -7,6 +7,7 @@
 use super::*;
 #[allow(clippy::wildcard_imports)]
 use vsj_bus::HealthState;
+use vsj_bus::ProcessState;
 use vsj_bus::SwapStage;
 
 /// A make-before-break controller swap in progress.
@@ -106,8 +107,8 @@ impl Launcher {
                 p.spec.role
             ));
         }
-        if p.state != ProcessEntry::RUNNING || p.child.is_none() {
-            return Err(format!("{name} is not running ({})", ProcessEntry::state_name(p.state)));
+        if p.state != ProcessState::Running || p.child.is_none() {
+            return Err(format!("{name} is not running ({})", p.state));
         }
         let text = r.text_str().ok_or("the request's text is not UTF-8")?;
         let (program, args) = match r.mode {
@@ -259,7 +260,7 @@ impl Launcher {
         p.program = sw.program;
         p.args = sw.args;
         p.env = sw.env;
-        p.state = ProcessEntry::RUNNING;
+        p.state = ProcessState::Running;
         p.health = sw.health;
         p.started = Some(now);
         p.started_ns = monotonic_ns();
