@@ -506,14 +506,12 @@ fn spawn_watcher(
 
 /// The wait counters between two health reports of one process.
 fn wait_summary(w0: &WaitReport, w1: &WaitReport) -> Option<WaitSummary> {
-    if w1.mode == WaitReport::NONE {
-        return None;
-    }
+    let mode = w1.mode()?;
     let items = w1.items.saturating_sub(w0.items);
     let sleeps = w1.timed_sleeps.saturating_sub(w0.timed_sleeps);
     let per = |v: u64, n: u64| if n == 0 { 0.0 } else { v as f64 / n as f64 };
     Some(WaitSummary {
-        mode: WaitReport::mode_name(w1.mode),
+        mode: mode.name(),
         items,
         caught_polling_percent: 100.0 * per(w1.caught_polling.saturating_sub(w0.caught_polling), items),
         fallbacks: w1.fallbacks.saturating_sub(w0.fallbacks),

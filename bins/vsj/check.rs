@@ -199,6 +199,17 @@ pub fn check(a: &CheckArgs, out: Output) -> anyhow::Result<()> {
     out.emit(&report, || text(&report))
 }
 
+/// A sysfs CPU mask (hex words separated by commas, `3` or `00000000,00000003`) as bits,
+/// for the first 128 CPUs; `None` if it is not one.
+fn parse_cpumask(mask: &str) -> Option<u128> {
+    let hex: String = mask.trim().chars().filter(|c| *c != ',').collect();
+    let tail = hex.get(hex.len().saturating_sub(32)..)?;
+    if tail.is_empty() {
+        return None;
+    }
+    u128::from_str_radix(tail, 16).ok()
+}
+
 /// The wait mode for the loop, and why.
 fn recommend(
     cpus: &[usize],
@@ -230,6 +241,21 @@ fn recommend(
             "the CPUs were taken away from a running thread for more than 1 ms {long_stalls} time(s) in a second \
              (longest {worst_stall:.0} us): no wait mode hides that; expect missed deadlines (the hold law) \
              while it lasts"
+        ));
+    }
+    // The loop's core is the highest-numbered CPU vsj may use (launch.toml's "loop").
+    if cpus.len() >= 2
+        && let (Some(&loop_cpu), Some(mask)) = (cpus.iter().max(), kernel.workqueue_cpumask.as_deref())
+        && let Some(bits) = parse_cpumask(mask)
+        && bits & (1u128 << loop_cpu.min(127)) != 0
+        && bits & !(1u128 << loop_cpu.min(127)) != 0
+    {
+        notes.push(format!(
+            "the kernel's unbound workers, which move the pty's (and a USB serial adapter's) bytes, may run on \
+             the loop's core (CPU {loop_cpu}), where a real-time poller keeps them waiting; as root, `echo {:x} > \
+             /sys/devices/virtual/workqueue/cpumask` keeps them on the other CPUs (docs/benchmarks.md: the \
+             pty's delivery p99 went from 284 to 111 us in one run)",
+            bits & !(1u128 << loop_cpu.min(127))
         ));
     }
     if kernel.isolated_cpus.as_deref().is_some_and(|s| !s.is_empty()) {
@@ -348,4 +374,18 @@ fn text(r: &Report) -> String {
         let _ = writeln!(o, "  note: {n}");
     }
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_cpumask;
+
+    #[test]
+    fn cpumasks_parse_as_sysfs_writes_them() {
+        assert_eq!(parse_cpumask("3\n"), Some(3));
+        assert_eq!(parse_cpumask("00000000,00000003"), Some(3));
+        assert_eq!(parse_cpumask("ff"), Some(255));
+        assert_eq!(parse_cpumask(""), None);
+        assert_eq!(parse_cpumask("xyz"), None);
+    }
 }

@@ -370,8 +370,8 @@ pub struct Health {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct WaitReport {
-    /// [`WaitReport::NONE`] (no cycle wait), [`WaitReport::EVENT`], [`WaitReport::SPIN`]
-    /// or [`WaitReport::HYBRID`].
+    /// [`WaitReport::NONE`] (no cycle wait), or a [`WaitMode`](crate::WaitMode) code
+    /// (see [`WaitReport::mode()`]).
     pub mode: u8,
     /// Zero.
     #[serde(skip)]
@@ -397,22 +397,11 @@ pub struct WaitReport {
 impl WaitReport {
     /// `mode`: the process has no cycle wait.
     pub const NONE: u8 = 0;
-    /// `mode`: event.
-    pub const EVENT: u8 = 1;
-    /// `mode`: spin.
-    pub const SPIN: u8 = 2;
-    /// `mode`: hybrid.
-    pub const HYBRID: u8 = 3;
 
-    /// The mode's name (`-` for none).
+    /// The mode, if the process has a cycle wait (and the code is known).
     #[must_use]
-    pub fn mode_name(mode: u8) -> &'static str {
-        match mode {
-            Self::EVENT => "event",
-            Self::SPIN => "spin",
-            Self::HYBRID => "hybrid",
-            _ => "-",
-        }
+    pub fn mode(&self) -> Option<crate::WaitMode> {
+        crate::WaitMode::from_code(self.mode)
     }
 }
 

@@ -94,11 +94,7 @@ impl WaitStats {
     #[must_use]
     pub fn report(&self, mode: WaitMode, lead_ns: u64, jitter_ns: u64) -> crate::WaitReport {
         crate::WaitReport {
-            mode: match mode {
-                WaitMode::Event => crate::WaitReport::EVENT,
-                WaitMode::Spin => crate::WaitReport::SPIN,
-                WaitMode::Hybrid => crate::WaitReport::HYBRID,
-            },
+            mode: mode.code(),
             reserved: [0; 7],
             items: self.items,
             caught_polling: self.caught_polling,

@@ -44,6 +44,24 @@ impl WaitMode {
     /// Every mode, in the order benchmarks show them.
     pub const ALL: [WaitMode; 3] = [WaitMode::Event, WaitMode::Spin, WaitMode::Hybrid];
 
+    /// The mode's code in [`WaitReport::mode`](crate::WaitReport::mode) (0 there: no
+    /// cycle wait).
+    #[must_use]
+    pub const fn code(self) -> u8 {
+        match self {
+            WaitMode::Event => 1,
+            WaitMode::Spin => 2,
+            WaitMode::Hybrid => 3,
+        }
+    }
+
+    /// The mode of a [`WaitReport::mode`](crate::WaitReport::mode) code; `None` for 0
+    /// (no cycle wait) or a value this build does not know.
+    #[must_use]
+    pub fn from_code(code: u8) -> Option<WaitMode> {
+        WaitMode::ALL.into_iter().find(|m| m.code() == code)
+    }
+
     /// The mode's name in launch files and on the command line.
     #[must_use]
     pub fn name(self) -> &'static str {
@@ -177,6 +195,12 @@ mod tests {
         }
         assert!("busy".parse::<WaitMode>().is_err());
         assert_eq!(WaitMode::default(), WaitMode::Hybrid);
+        for m in WaitMode::ALL {
+            assert_eq!(WaitMode::from_code(m.code()), Some(m));
+        }
+        // 0: no cycle wait; unknown codes are no mode either.
+        assert_eq!(WaitMode::from_code(0), None);
+        assert_eq!(WaitMode::from_code(9), None);
     }
 
     #[test]
