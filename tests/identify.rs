@@ -213,28 +213,32 @@ fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
     // The motor loop: a cut-off of 90 Hz or more.
     let m = run(&["motor", "--from", "1", "--seconds", "12"], "sweep-motor");
     eprintln!(
-        "motor: fit f_n {:.1} Hz, delta {:.3}, cut-off {:.1} Hz; measured -3 dB {:?} Hz; {:?} dB at 90 Hz; {} held cycles, sweep {} of at most 3",
+        "motor: fit f_n {:.1} Hz, delta {:.3}, cut-off {:.1} Hz; measured -3 dB {:?} Hz; {:?} dB at 90 Hz; {} held cycles, {} disturbed, sweep {} of at most 3",
         num(&m, "fit_natural_hz"),
         num(&m, "fit_delta"),
         num(&m, "fit_cutoff_hz"),
         m["measured_cutoff_hz"].as_f64(),
         m["gain_db_at_90_hz"].as_f64(),
         m["hold_cycles"],
+        m["disturbed_cycles"],
         m["attempts"]
     );
     assert!(num(&m, "fit_cutoff_hz") >= 90.0, "{m}");
-    // Measured at 90 Hz itself when the bands there are valid. On a host that made
-    // vsj-io hold many cycles (a slow or stalled one) the coherence there can fall below
-    // the validity limit even after the tool's repeated sweeps; then the tool must say so.
+    // Measured at 90 Hz itself when the bands there are valid. A host that disturbs the
+    // loop (held, torque-limited or unanswered cycles) can spoil the coherence there; the
+    // tool then measures again, and may say "not measured" only after all its attempts
+    // and with the disturbance on record.
     match m["gain_db_at_90_hz"].as_f64() {
         Some(g) => assert!(g > -3.0, "{m}"),
         None => {
-            let per_1000 = num(&m, "hold_cycles") * 1000.0 / 13_000.0;
             assert!(
-                num(&m, "attempts") > 1.0 && per_1000 > 1.0,
-                "90 Hz unmeasured without a disturbed record: {m}"
+                num(&m, "attempts") >= 3.0 && num(&m, "disturbed_cycles") > 0.0,
+                "90 Hz unmeasured without a disturbed record after every attempt: {m}"
             );
-            eprintln!("motor: 90 Hz not measurable: {per_1000:.1} held cycles per 1000 after the repeats");
+            eprintln!(
+                "motor: 90 Hz not measurable: {} disturbed cycles after {} sweeps",
+                m["disturbed_cycles"], m["attempts"]
+            );
         }
     }
     // Both handed the joint back: the inverter's references and the setpoint hold it.

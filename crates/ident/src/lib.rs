@@ -12,18 +12,21 @@
 //!   (optionally times a pure delay) to a frequency response; its -3 dB cut-off; eq. (18).
 //! - [`chirp`]: logarithmic sweeps with a torque-limited amplitude envelope.
 //! - [`plot`]: the figures (the paper's Fig. 6, 7 and 8) as PNG files.
-//! - [`csv`]: raw data with a header line naming columns and units.
+//! - [`table`]: named columns with units, written as CSV (the raw data) or markdown.
+//! - [`sweep`]: the analysis of a chirp record: frequency response, low-pass fit, the
+//!   gain at a frequency, and the comparison with eq. (18).
 //!
 //! Units are SI throughout: s, rad, rad/s, Hz only where a name says `_hz`.
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
 pub mod chirp;
-pub mod csv;
 pub mod freq;
 pub mod lowpass;
 pub mod plot;
 pub mod release;
+pub mod sweep;
+pub mod table;
 
 pub use rustfft::num_complex::Complex64;
 

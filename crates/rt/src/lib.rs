@@ -355,6 +355,7 @@ mod tests {
     }
 }
 
+pub mod clock;
 pub mod probe;
 
 /// The conventional name of signal number `signal` (`"SIGKILL"`), or `"signal N"`.
