@@ -9,7 +9,6 @@
 //! [`IoStatus`], and survives a lost port: it reconnects with backoff and never exits
 //! because of the port.
 
-use std::io::ErrorKind;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -18,13 +17,21 @@ use vsj_bus::PortState;
 
 use serial2::SerialPort;
 use vsj_bus::{
-    ActivateResponse, ActivateServer, Arrival, Bus, CycleTiming, CycleWaiter, Instance, IoStatus, Publisher,
-    SensorSample, Subscriber, TorqueCommand, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
+    ActivateServer, Arrival, Bus, CycleTiming, CycleWaiter, Instance, IoStatus, Publisher, SensorSample, Subscriber,
+    TorqueCommand, WaitPolicy, WaitSource, Waited, Waiter, monotonic_ns,
 };
-use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
-use vsj_wire::{CommandFrame, EnableFlags, Frame, Header, SensorFrame, StatusFlags};
+use vsj_model::RigParams;
+use vsj_wire::{Frame, Header, SensorFrame};
 
 use crate::health::HealthReporter;
+
+mod convert;
+mod core;
+mod sources;
+
+pub use self::convert::SampleConverter;
+pub use self::core::{Activation, CycleEnd, CycleStart, IoCycle, hold_torque, load_torque_from_force};
+use self::sources::{Commands, PortFrames};
 
 /// What vsj-io needs to run.
 #[derive(Debug, Clone)]
@@ -69,127 +76,6 @@ pub enum IoError {
     Wait(#[from] vsj_bus::WaitError),
 }
 
-/// Why reading the port stopped.
-#[derive(Debug, thiserror::Error)]
-enum PortReadError {
-    /// The rig closed the line (read returned 0).
-    #[error("closed by the rig")]
-    Closed,
-    /// The read failed.
-    #[error(transparent)]
-    Io(#[from] std::io::Error),
-    /// Sleeping on the port failed.
-    #[error(transparent)]
-    Wait(#[from] vsj_bus::WaitError),
-}
-
-/// The sensor frames on the serial port, as a [`WaitSource`]: `take` reads whatever the
-/// port holds (never blocking) and yields once at least one whole frame is decoded.
-struct PortFrames<'a> {
-    port: &'a SerialPort,
-    decoder: &'a mut vsj_wire::Decoder,
-    frames: &'a mut Vec<Frame>,
-    fds: [libc::pollfd; 1],
-    buf: [u8; 512],
-    /// The loop's ports, whose new connections (a controller started or gone) are made
-    /// here, while the frame is not yet in, rather than inside the cycle.
-    sensors: &'a Publisher<SensorSample>,
-    torque: &'a Subscriber<TorqueCommand>,
-}
-
-impl WaitSource for PortFrames<'_> {
-    type Item = ();
-    type Error = PortReadError;
-
-    fn take(&mut self) -> Result<Option<()>, PortReadError> {
-        loop {
-            match self.port.read(&mut self.buf) {
-                Ok(0) => return Err(PortReadError::Closed),
-                Ok(n) => {
-                    let frames = &mut *self.frames;
-                    self.decoder.push(self.buf.get(..n).unwrap_or(&[]), |f| frames.push(f));
-                }
-                Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => break,
-                // A signal (SIGTERM: the caller disables the motors first).
-                Err(e) if e.kind() == ErrorKind::Interrupted => break,
-                Err(e) => return Err(PortReadError::Io(e)),
-            }
-        }
-        let got = self.frames.iter().any(|f| matches!(f, Frame::Sensor { .. }));
-        if !got {
-            // Slack: the frame is not in yet. Cheap when nothing changed.
-            if let Err(e) = self.sensors.update_connections() {
-                tracing::debug!("sensor publisher connections: {e}");
-            }
-            if let Err(e) = self.torque.update_connections() {
-                tracing::debug!("torque subscriber connections: {e}");
-            }
-        }
-        Ok(got.then_some(()))
-    }
-
-    fn fds(&mut self) -> &mut [libc::pollfd] {
-        &mut self.fds
-    }
-
-    fn clear(&mut self) -> Result<(), PortReadError> {
-        Ok(())
-    }
-}
-
-/// The active controller's command for one cycle, as a [`WaitSource`]; commands of other
-/// controllers seen meanwhile are noted as standby.
-struct Commands<'a> {
-    torque: &'a Subscriber<TorqueCommand>,
-    waiter: &'a mut Waiter,
-    arbiter: &'a mut Arbiter,
-    seq: u64,
-    /// vsj-io's own time in the drains beyond [`HOUSEKEEPING_ALLOWANCE`] (connecting a
-    /// new controller's publisher), ns: it extends the deadline.
-    own_work_ns: u64,
-}
-
-impl WaitSource for Commands<'_> {
-    type Item = TorqueCommand;
-    type Error = vsj_bus::WaitError;
-
-    fn take(&mut self) -> Result<Option<TorqueCommand>, vsj_bus::WaitError> {
-        let t0 = monotonic_ns();
-        let mut got = None;
-        let active = self.arbiter.active;
-        let mut standby = [(0u64, 0u64); 8];
-        let mut n_standby = 0;
-        let (seq, arbiter) = (self.seq, &mut *self.arbiter);
-        let drained = self.torque.drain(|c| {
-            if c.controller_id == active && active != 0 {
-                if c.seq == seq {
-                    got = Some(c);
-                }
-            } else if n_standby < standby.len() {
-                standby[n_standby] = (c.controller_id, c.seq);
-                n_standby += 1;
-            }
-        });
-        if let Err(e) = drained {
-            tracing::warn!("torque receive failed: {e}");
-        }
-        for &(id, s) in &standby[..n_standby] {
-            arbiter.note_standby(id, s);
-        }
-        let spent = monotonic_ns().saturating_sub(t0);
-        self.own_work_ns += spent.saturating_sub(HOUSEKEEPING_ALLOWANCE_NS);
-        Ok(got)
-    }
-
-    fn fds(&mut self) -> &mut [libc::pollfd] {
-        self.waiter.fds_mut()
-    }
-
-    fn clear(&mut self) -> Result<(), vsj_bus::WaitError> {
-        self.waiter.clear()
-    }
-}
-
 /// Where the port is: a device path, or the simulator's pty link.
 fn port_path(instance: &Instance, port: &str) -> PathBuf {
     if port == crate::SIM_PORT {
@@ -201,7 +87,7 @@ fn port_path(instance: &Instance, port: &str) -> PathBuf {
 
 /// How long vsj-io's own bus operations of one cycle normally take; beyond this they
 /// are connection set-ups (new subscribers or publishers), which extend the deadline.
-const HOUSEKEEPING_ALLOWANCE_NS: u64 = 20_000;
+pub(crate) const HOUSEKEEPING_ALLOWANCE_NS: u64 = 20_000;
 
 /// vsj-io polls for a command for twice the 99th percentile of the answer times it
 /// caught by polling, plus this, ns ...
@@ -230,202 +116,14 @@ impl Backoff {
     }
 }
 
-/// Velocity from successive positions on the rig clock, low-pass filtered.
-#[derive(Debug, Clone, Copy, Default)]
-struct Differentiator {
-    last: Option<(f64, u64)>,
-    value: f64,
-}
-
-impl Differentiator {
-    /// Cut-off of the velocity filter, Hz.
-    const CUTOFF_HZ: f64 = 200.0;
-    fn update(&mut self, x: f64, t_us: u64) -> f64 {
-        if let Some((x0, t0)) = self.last {
-            let dt = t_us.saturating_sub(t0) as f64 * 1e-6;
-            if dt > 0.0 && dt < 0.1 {
-                let a = 1.0 - (-std::f64::consts::TAU * Self::CUTOFF_HZ * dt).exp();
-                self.value += a * ((x - x0) / dt - self.value);
-            } else {
-                self.value = 0.0;
-            }
-        }
-        self.last = Some((x, t_us));
-        self.value
-    }
-    fn reset(&mut self) {
-        *self = Differentiator::default();
-    }
-}
-
-/// Raw sensor frames to [`SensorSample`]s in SI units: calibration, velocities by
-/// filtered differentiation on the rig clock, and the 32-bit frame seq extended to 64 bits.
-#[derive(Debug, Clone)]
-pub struct SampleConverter {
-    cal: Calibration,
-    vel: [Differentiator; 3],
-    seq_epoch: u64,
-    last_seq: Option<u32>,
-}
-
-impl SampleConverter {
-    /// A converter with the rig's calibration.
-    pub fn new(cal: Calibration) -> SampleConverter {
-        SampleConverter {
-            cal,
-            vel: [Differentiator::default(); 3],
-            seq_epoch: 0,
-            last_seq: None,
-        }
-    }
-
-    /// Forget velocity history (after a reconnect).
-    pub fn reset(&mut self) {
-        for v in &mut self.vel {
-            v.reset();
-        }
-    }
-
-    fn seq64(&mut self, seq: u32) -> u64 {
-        if let Some(last) = self.last_seq
-            && seq < last
-            && last > 0xF000_0000
-            && seq < 0x1000_0000
-        {
-            self.seq_epoch += 1;
-        }
-        self.last_seq = Some(seq);
-        (self.seq_epoch << 32) | u64::from(seq)
-    }
-
-    /// Convert one frame received at `host_rx_ns`. The applied torques, controller id and
-    /// vsj-io's own flags are left for the caller (zero here, but MOTORS_ENABLED and
-    /// TORQUE_CLAMPED, which come from the rig's status).
-    pub fn convert(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
-        let seq = self.seq64(header.seq);
-        let cal = &self.cal;
-        let t = header.time_us;
-        let theta_a = cal.motor_angle(body.encoder_a, false);
-        let theta_b = cal.motor_angle(body.encoder_b, true);
-        let theta_j = cal.joint_angle(body.joint_raw);
-        let mut io_flags = 0;
-        if body.status.contains(StatusFlags::MOTOR_A_ENABLED) && body.status.contains(StatusFlags::MOTOR_B_ENABLED) {
-            io_flags |= SensorSample::MOTORS_ENABLED;
-        }
-        if body
-            .status
-            .intersects(StatusFlags::TORQUE_CLAMPED_A | StatusFlags::TORQUE_CLAMPED_B)
-        {
-            io_flags |= SensorSample::TORQUE_CLAMPED;
-        }
-        SensorSample {
-            seq,
-            rig_time_us: t,
-            host_rx_ns,
-            theta_a,
-            theta_b,
-            omega_a: self.vel[0].update(theta_a, t),
-            omega_b: self.vel[1].update(theta_b, t),
-            force_a: cal.force(body.force_a_raw, false),
-            force_b: cal.force(body.force_b_raw, true),
-            theta_j,
-            omega_j: self.vel[2].update(theta_j, t),
-            rig_flags: body.status.bits(),
-            io_flags,
-            ..SensorSample::default()
-        }
-    }
-}
-
-/// The hold law: each motor held at `target` (rad) by a torque-limited PD plus the load
-/// torque the strings put on it (N m), computed from the measured force.
-pub fn hold_torque(law: &HoldLaw, target: f64, theta: f64, omega: f64, load_torque: f64) -> f64 {
-    let ff = if load_torque.is_finite() { load_torque } else { 0.0 };
-    let t = ff + law.kp * (target - theta) - law.kd * omega;
-    if t.is_finite() {
-        t.clamp(-law.torque_limit_nm, law.torque_limit_nm)
-    } else {
-        0.0
-    }
-}
-
-/// Static load torque of one motor from its measured string force: eqs. (6)/(7) give
-/// `tau_L / F_L = theta r^2 / p`.
-pub fn load_torque_from_force(joint: &JointModel, force: f64, theta: f64, p: f64) -> f64 {
-    if force <= 0.0 || p <= 0.0 {
-        return 0.0;
-    }
-    let r = joint.strings.radius_m;
-    force * theta * r * r / p
-}
-
-/// Which controller vsj-io obeys, and which others are ready to take over.
-#[derive(Debug, Clone, Default)]
-struct Arbiter {
-    active: u64,
-    /// (controller id, seq of its latest command) of recent non-active controllers.
-    standby: Vec<(u64, u64)>,
-    consecutive_misses: u64,
-    /// The first cycle of the active controller (0: none yet).
-    active_since_seq: u64,
-}
-
-impl Arbiter {
-    /// Misses in a row after which the active controller is reported lost.
-    const LOST_AFTER: u64 = 20;
-    /// A standby controller counts as ready if it answered one of the last few cycles.
-    const READY_WITHIN: u64 = 5;
-
-    fn note_standby(&mut self, id: u64, seq: u64) {
-        match self.standby.iter_mut().find(|(i, _)| *i == id) {
-            Some(e) => e.1 = e.1.max(seq),
-            None => {
-                if self.standby.len() >= 16 {
-                    self.standby.remove(0);
-                }
-                self.standby.push((id, seq));
-            }
-        }
-    }
-
-    fn is_ready(&self, id: u64, current_seq: u64) -> bool {
-        self.standby
-            .iter()
-            .any(|&(i, s)| i == id && current_seq.saturating_sub(s) <= Self::READY_WITHIN)
-    }
-
-    /// Cycles after a hand-over during which vsj-io polls for the new controller's
-    /// command up to the deadline.
-    const HANDOVER_CYCLES: u64 = 3;
-
-    /// Whether `seq` is one of the first cycles of the active controller: it may still
-    /// be waking by events beside the loop's core (a standby controller does), so its
-    /// first answers come later than the usual ones.
-    fn in_handover(&self, seq: u64) -> bool {
-        self.active != 0 && seq >= self.active_since_seq && seq < self.active_since_seq + Self::HANDOVER_CYCLES
-    }
-
-    fn controller_lost(&self) -> bool {
-        self.active != 0 && self.consecutive_misses >= Self::LOST_AFTER
-    }
-}
-
-/// Per-motor hold state.
-#[derive(Debug, Clone, Copy, Default)]
-struct Hold {
-    active: bool,
-    target_a: f64,
-    target_b: f64,
-}
-
 /// The I/O bridge's state between frames.
 struct Bridge {
     instance: Instance,
-    rig: RigParams,
-    joint: JointModel,
-    cal: Calibration,
-    converter: SampleConverter,
+    /// The decisions: see [`IoCycle`].
+    core: IoCycle,
+    /// The rig's command deadline after a frame's arrival.
     deadline: Duration,
+    baud: u32,
     sensors: Publisher<SensorSample>,
     /// The latest sample is published but its waiters are not woken yet.
     notify_pending: bool,
@@ -459,10 +157,6 @@ struct Bridge {
     decoder: vsj_wire::Decoder,
     frames: Vec<Frame>,
     out: [u8; vsj_wire::MAX_FRAME_LEN],
-    cmd_seq: u32,
-    hold: Hold,
-    arbiter: Arbiter,
-    applied: (f64, f64),
     /// Frame in -> command out over the last 1-2 s (fixed memory, no sorting).
     latencies: vsj_stats::Windowed,
     summary: IoSummary,
@@ -470,7 +164,6 @@ struct Bridge {
     port_state: PortState,
     rate: (Instant, u64, f64),
     last_status: Instant,
-    stopping: Option<u32>,
 }
 
 impl Bridge {
@@ -484,13 +177,13 @@ impl Bridge {
             crc_errors: c.crc_errors,
             resyncs: c.resyncs,
             decode_errors: c.garbage + c.truncated + c.unknown_version + c.unknown_type + c.body_errors,
-            deadline_misses: self.summary.deadline_misses,
+            deadline_misses: self.core.deadline_misses(),
             cycles: self.cycles,
-            active_controller_id: self.arbiter.active,
+            active_controller_id: self.core.active_controller(),
             latency_p50_ns: p50,
             latency_p99_ns: p99,
             rate_hz: self.rate.2,
-            hold_active: u8::from(self.hold.active),
+            hold_active: u8::from(self.core.hold_active()),
             port_state: self.port_state.code(),
             ..IoStatus::default()
         };
@@ -505,7 +198,8 @@ impl Bridge {
         let (t0, n0, _) = self.rate;
         let dt = now.duration_since(t0).as_secs_f64();
         if dt >= 1.0 {
-            self.rate = (now, self.summary.frames, (self.summary.frames - n0) as f64 / dt);
+            let frames = self.core.frames();
+            self.rate = (now, frames, frames.saturating_sub(n0) as f64 / dt);
             self.latencies.rotate();
         }
         if now.duration_since(self.last_status) >= Duration::from_millis(100) {
@@ -513,30 +207,13 @@ impl Bridge {
         }
     }
 
-    fn make_sample(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
-        let mut io_flags = 0;
-        if self.hold.active {
-            io_flags |= SensorSample::HOLD_ACTIVE;
-        }
-        if self.arbiter.controller_lost() {
-            io_flags |= SensorSample::CONTROLLER_LOST;
-        }
-        let mut s = self.converter.convert(header, body, host_rx_ns);
-        s.io_flags |= io_flags;
-        s.torque_a = self.applied.0;
-        s.torque_b = self.applied.1;
-        s.controller_id = self.arbiter.active;
-        s
-    }
-
     /// Wait until the deadline (`monotonic_ns()`) for the active controller's command
     /// answering `seq`: polled (`hybrid`, `spin`) or slept on (`event`).
-    fn await_command(&mut self, seq: u64, mut deadline_ns: u64) -> Option<TorqueCommand> {
+    fn await_command(&mut self, in_handover: bool, mut deadline_ns: u64) -> Option<TorqueCommand> {
         let mut source = Commands {
             torque: &self.torque,
             waiter: &mut self.waiter,
-            arbiter: &mut self.arbiter,
-            seq,
+            cycle: &mut self.core,
             own_work_ns: 0,
         };
         // The sample is published but nobody is woken yet. A controller that polls on
@@ -550,7 +227,7 @@ impl Bridge {
             self.answer_time
                 .observe(monotonic_ns().saturating_sub(self.cycle_published_ns));
         }
-        if early.is_some() || source.arbiter.active == 0 {
+        if early.is_some() || source.cycle.active_controller() == 0 {
             // The notification goes out after the command frame (`after_cycle`).
             return early;
         }
@@ -564,7 +241,7 @@ impl Bridge {
         // At a hand-over, up to the deadline: the new controller answers its first cycles
         // from beside the loop's core, woken by an event (see vsj-bus's ControllerNode),
         // and the core is not needed by it meanwhile.
-        let poll_for = if source.arbiter.in_handover(seq) {
+        let poll_for = if in_handover {
             Duration::from_nanos(deadline_ns.saturating_sub(monotonic_ns()))
         } else {
             Duration::from_nanos(
@@ -607,7 +284,7 @@ impl Bridge {
                  them: it seems unable to run while vsj-io polls (a time-shared process on vsj-io's core?). Run it \
                  at vsj-io's real-time priority (vsj-bus's ControllerNode takes VSJ_REALTIME_PRIORITY), on another \
                  core, or give vsj-io `wait = \"event\"`",
-                self.arbiter.active
+                self.core.active_controller()
             );
         }
     }
@@ -624,28 +301,13 @@ impl Bridge {
                 }
             };
             let req = incoming.request();
-            let mut resp = ActivateResponse {
-                active_controller_id: self.arbiter.active,
-                switched_at_seq: current_seq + 1,
-                ..ActivateResponse::default()
-            };
-            if req.controller_id == 0 {
-                resp.reason = ActivateResponse::INVALID_ID;
-            } else if req.controller_id == self.arbiter.active {
-                resp.accepted = 1;
-            } else if !self.arbiter.is_ready(req.controller_id, current_seq) {
-                resp.reason = ActivateResponse::NOT_READY;
-            } else {
-                let old = self.arbiter.active;
-                self.arbiter.active = req.controller_id;
-                self.arbiter.active_since_seq = current_seq + 1;
-                self.arbiter.consecutive_misses = 0;
-                resp.accepted = 1;
-                resp.active_controller_id = req.controller_id;
+            let activation = self.core.activate(req.controller_id, current_seq);
+            let resp = activation.response;
+            if let Some(old) = activation.switched_from {
                 tracing::info!(
                     "controller {} active from cycle {} (was {})",
                     req.controller_id,
-                    current_seq + 1,
+                    resp.switched_at_seq,
                     if old == 0 { "none".to_string() } else { old.to_string() }
                 );
             }
@@ -657,9 +319,9 @@ impl Bridge {
 
     /// Handle one sensor frame; returns the command frame bytes to send.
     fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> usize {
-        let sample = self.make_sample(header, body, host_rx_ns);
+        let start = self.core.begin(header, body, host_rx_ns);
         let t_publish = monotonic_ns();
-        match self.sensors.publish(sample) {
+        match self.sensors.publish(start.sample) {
             Ok(_) => self.notify_pending = true,
             Err(e) => tracing::warn!("sensor publish failed: {e}"),
         }
@@ -669,85 +331,35 @@ impl Bridge {
         // iceoryx2 connected a new subscriber inside this publish (a tool or a controller
         // that just started), the time it took is added to the deadline.
         let own_work = (published_ns - t_publish).saturating_sub(HOUSEKEEPING_ALLOWANCE_NS);
-        self.summary.frames += 1;
         self.cycles += 1;
-        let disarmed = body.status.contains(StatusFlags::DISARMED);
-        let cmd = if self.stopping.is_some() || disarmed {
-            None
+        let cmd = if start.await_command {
+            self.await_command(start.in_handover, start.deadline_ns.saturating_add(own_work))
         } else {
-            let deadline_ns = u64::try_from(self.deadline.as_nanos()).unwrap_or(u64::MAX);
-            self.await_command(
-                sample.seq,
-                host_rx_ns.saturating_add(deadline_ns).saturating_add(own_work),
-            )
+            None
         };
+        let command_ns = if cmd.is_some() { monotonic_ns() } else { 0 };
+        let Some(end) = self.core.end(cmd) else {
+            return 0;
+        };
+        if end.hold_engaged {
+            tracing::debug!("hold engaged at cycle {}", start.sample.seq);
+        }
         self.cycle = CycleTiming {
-            seq: sample.seq,
+            seq: start.sample.seq,
             rx_ns: host_rx_ns,
             published_ns,
-            command_ns: if cmd.is_some() { monotonic_ns() } else { 0 },
+            command_ns,
+            hold: u8::from(end.hold),
+            missed: u8::from(end.missed),
             ..CycleTiming::default()
         };
-        let (ta, tb) = match cmd {
-            Some(c) if c.torque_a.is_finite() && c.torque_b.is_finite() => {
-                self.hold.active = false;
-                self.arbiter.consecutive_misses = 0;
-                (c.torque_a, c.torque_b)
-            }
-            _ => {
-                self.cycle.hold = 1;
-                if self.arbiter.active != 0 && !disarmed && self.stopping.is_none() {
-                    self.cycle.missed = 1;
-                    self.summary.deadline_misses += 1;
-                    self.arbiter.consecutive_misses += 1;
-                }
-                if !self.hold.active {
-                    self.hold = Hold {
-                        active: true,
-                        target_a: sample.theta_a,
-                        target_b: sample.theta_b,
-                    };
-                    tracing::debug!("hold engaged at cycle {}", sample.seq);
-                }
-                let (pa, pb) = self.joint.lengths(sample.theta_j);
-                let law = &self.rig.io.hold;
-                let ffa = load_torque_from_force(&self.joint, sample.force_a, sample.theta_a, pa);
-                let ffb = load_torque_from_force(&self.joint, sample.force_b, sample.theta_b, pb);
-                (
-                    hold_torque(law, self.hold.target_a, sample.theta_a, sample.omega_a, ffa),
-                    hold_torque(law, self.hold.target_b, sample.theta_b, sample.omega_b, ffb),
-                )
-            }
-        };
-        let tmax = self.rig.motor.torque_max_nm;
-        let (ta, tb) = (ta.clamp(-tmax, tmax), tb.clamp(-tmax, tmax));
-        let frame = if disarmed || self.stopping.is_some() {
-            // Answer a DISARMED frame with a disable: that re-arms the rig (protocol 12).
-            self.hold.active = true;
-            self.applied = (0.0, 0.0);
-            CommandFrame::disable(header.seq)
-        } else {
-            self.applied = (ta, tb);
-            CommandFrame {
-                answers_seq: header.seq,
-                torque_a_raw: self.cal.torque_counts(ta),
-                torque_b_raw: self.cal.torque_counts(tb),
-                enable: EnableFlags::BOTH,
-            }
-        };
-        self.cmd_seq = self.cmd_seq.wrapping_add(1);
-        let h = Header::command(self.cmd_seq, header.time_us);
-        let n = match vsj_wire::encode_command(&h, &frame, &mut self.out) {
+        match vsj_wire::encode_command(&end.header, &end.frame, &mut self.out) {
             Ok(n) => n,
             Err(e) => {
                 tracing::error!("cannot encode a command frame: {e}");
                 0
             }
-        };
-        if let Some(left) = self.stopping.as_mut() {
-            *left = left.saturating_sub(1);
         }
-        n
     }
 
     /// Work that must not delay a command frame, done after it is written: serve
@@ -793,8 +405,7 @@ impl Bridge {
 
     fn reset_link_state(&mut self) {
         self.decoder.reset();
-        self.converter.reset();
-        self.hold.active = false;
+        self.core.reset_link();
         self.frame_wait.reset();
         self.last_frame = None;
     }
@@ -844,10 +455,11 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
     waiter.watch(&torque)?;
     let port_name = opts.port.clone().unwrap_or_else(|| opts.rig.serial.port.clone());
     let path = port_path(&opts.instance, &port_name);
+    let deadline = Duration::from_micros(u64::from(opts.deadline_us.unwrap_or(opts.rig.io.command_deadline_us)));
     let mut b = Bridge {
-        joint: opts.rig.joint(),
-        cal: opts.rig.calibration,
-        deadline: Duration::from_micros(u64::from(opts.deadline_us.unwrap_or(opts.rig.io.command_deadline_us))),
+        core: IoCycle::new(&opts.rig, deadline),
+        deadline,
+        baud: opts.rig.serial.baud,
         sensors: bus.publisher::<SensorSample>()?,
         notify_pending: false,
 
@@ -870,20 +482,13 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         decoder: vsj_wire::Decoder::new(),
         frames: Vec::with_capacity(64),
         out: [0; vsj_wire::MAX_FRAME_LEN],
-        converter: SampleConverter::new(opts.rig.calibration),
-        cmd_seq: 0,
-        hold: Hold::default(),
-        arbiter: Arbiter::default(),
-        applied: (0.0, 0.0),
         latencies: vsj_stats::Windowed::default(),
         summary: IoSummary::default(),
         cycles: 0,
         port_state: PortState::Reconnecting,
         rate: (Instant::now(), 0, 0.0),
         last_status: Instant::now(),
-        stopping: None,
         instance: opts.instance.clone(),
-        rig: opts.rig,
     };
     tracing::info!(
         "vsj-io: instance {}, port {} ({}), waits for frames and commands by {}",
@@ -899,7 +504,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
             if bus.shutdown_requested() {
                 break 'outer;
             }
-            match open_port(&path, b.rig.serial.baud) {
+            match open_port(&path, b.baud) {
                 Ok(p) => break p,
                 Err(e) => {
                     b.port_state = if b.summary.connects == 0 {
@@ -924,19 +529,19 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         let mut last_frame = Instant::now();
         let port_fd = vsj_bus::wait::pollfd(port.as_raw_fd());
         loop {
-            if bus.shutdown_requested() && b.stopping.is_none() {
+            if bus.shutdown_requested() && !b.core.is_stopping() {
                 // Shutdown order: controllers are stopped first; vsj-io holds, then sends
                 // a few disable commands so the rig switches the motors off.
                 tracing::info!("stopping: disabling the motors");
-                b.stopping = Some(3);
+                b.core.stop(3);
                 // Go on reading frames to answer them with disables.
                 b.frame_wait.set_stop_on_shutdown(false);
                 b.command_wait.set_stop_on_shutdown(false);
             }
-            if b.stopping == Some(0) {
+            if b.core.stop_done() {
                 break 'outer;
             }
-            if b.stopping.is_some() && last_frame.elapsed() > Duration::from_millis(200) {
+            if b.core.is_stopping() && last_frame.elapsed() > Duration::from_millis(200) {
                 break 'outer;
             }
             let mut frames = std::mem::take(&mut b.frames);
@@ -962,7 +567,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     b.frames = frames;
                     b.maybe_publish_status();
                     b.health.tick();
-                    if last_frame.elapsed() > Duration::from_millis(500) && b.summary.frames > 0 {
+                    if last_frame.elapsed() > Duration::from_millis(500) && b.core.frames() > 0 {
                         tracing::debug!("no frames for 500 ms");
                     }
                     continue;
@@ -1013,7 +618,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         // The port is gone: safe state. Nothing can reach the rig; its watchdog disarms
         // it. Forget the hold target: positions will be re-read after reconnecting.
         b.port_state = PortState::Lost;
-        b.hold.active = false;
+        b.core.reset_link();
         b.health.set_state(HealthState::Fault);
         b.publish_status();
         backoff = Backoff::new();
@@ -1028,6 +633,8 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         b.command_wait.stats(),
         b.guard.as_ref().map_or(0, crate::guard::DeadlineGuard::boosts)
     );
+    b.summary.frames = b.core.frames();
+    b.summary.deadline_misses = b.core.deadline_misses();
     Ok(b.summary)
 }
 
@@ -1039,40 +646,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hold_law_is_limited_and_never_zero_under_load() {
-        let law = HoldLaw {
-            kp: 1.0,
-            kd: 0.004,
-            torque_limit_nm: 0.8,
-        };
-        assert!((hold_torque(&law, 500.0, 500.0, 0.0, 0.3) - 0.3).abs() < 1e-12);
-        assert_eq!(hold_torque(&law, 600.0, 500.0, 0.0, 0.3), 0.8);
-        assert_eq!(hold_torque(&law, 0.0, 500.0, 0.0, 0.3), -0.8);
-        assert_eq!(hold_torque(&law, 500.0, f64::NAN, 0.0, 0.3), 0.0);
-    }
-
-    #[test]
-    fn load_torque_from_force_matches_the_model() {
-        let rig = RigParams::from_toml_str(include_str!("../../../config/rig.toml"), "rig.toml".as_ref()).unwrap();
-        let j = rig.joint();
-        let s = j.strings.state(560.0, 0.05);
-        let t = load_torque_from_force(&j, s.force, 560.0, 0.05);
-        assert!((t - s.torque).abs() < 1e-12);
-    }
-
-    #[test]
     fn backoff_doubles_to_a_cap() {
         let mut b = Backoff::new();
         let steps: Vec<u128> = (0..8).map(|_| b.step().as_millis()).collect();
         assert_eq!(steps, vec![50, 100, 200, 400, 800, 1000, 1000, 1000]);
-    }
-
-    #[test]
-    fn arbiter_readiness_needs_a_recent_command() {
-        let mut a = Arbiter::default();
-        a.note_standby(7, 100);
-        assert!(a.is_ready(7, 103));
-        assert!(!a.is_ready(7, 110));
-        assert!(!a.is_ready(8, 100));
     }
 }
