@@ -6,9 +6,6 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
-mod bench_ipc;
-mod bench_loop;
-mod check;
 mod echo;
 mod identify;
 mod model_cmd;
@@ -81,7 +78,7 @@ enum Command {
     Bench(BenchCommand),
     /// What this host offers a real-time loop (like cyclictest): scheduling privileges,
     /// wake-up cost, sleep lateness, stalls, and the wait mode it recommends.
-    Check(check::CheckArgs),
+    Check(vsj_bench::check::CheckArgs),
     /// Identification experiments (paper sec. V): release tests, Table I, sweeps.
     #[command(subcommand)]
     Identify(identify::IdentifyCommand),
@@ -90,13 +87,10 @@ enum Command {
 #[derive(Debug, Subcommand)]
 enum BenchCommand {
     /// The real process set on the simulator: per-cycle latency, missed deadlines, CPU.
-    Loop(bench_loop::BenchLoopArgs),
+    Loop(vsj_bench::loop_bench::BenchLoopArgs),
     /// The same payload ping-pong between two processes over iceoryx2 and over a Unix
     /// socket, event-driven and polling: the middleware's cost beside a baseline.
-    Ipc(bench_ipc::BenchIpcArgs),
-    /// The peer process of `vsj bench ipc` (started by it).
-    #[command(hide = true)]
-    IpcPeer(bench_ipc::PeerArgs),
+    Ipc(vsj_bench::ipc::BenchIpcArgs),
 }
 
 /// The instance from `--instance`, else `$VSJ_INSTANCE`, else `default`.
@@ -136,13 +130,15 @@ fn main() -> ExitCode {
             };
             vsj_dash::run(&opts).map_err(anyhow::Error::from)
         }),
-        Command::Bench(BenchCommand::Loop(a)) => bench_loop::bench_loop(&rig, &a, out),
+        Command::Bench(BenchCommand::Loop(mut a)) => {
+            a.launch = args::resolve_config(&a.launch);
+            vsj_bench::loop_bench::run(&rig, &a, out.json).map_err(anyhow::Error::from)
+        }
         Command::Bench(BenchCommand::Ipc(mut a)) => {
             a.instance = a.instance.or(cli.instance.clone());
-            bench_ipc::run(&a, out.json, &["bench", "ipc-peer"])
+            vsj_bench::ipc::run(&a, out.json).map_err(anyhow::Error::from)
         }
-        Command::Bench(BenchCommand::IpcPeer(a)) => bench_ipc::peer(&a),
-        Command::Check(a) => check::check(&a, out),
+        Command::Check(a) => vsj_bench::check::run(&a, out.json).map_err(anyhow::Error::from),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
         Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
     };

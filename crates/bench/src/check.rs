@@ -4,22 +4,48 @@
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use anyhow::Context as _;
 use clap::Args;
 use serde::Serialize;
 use vsj_rt::probe;
 use vsj_stats::{Histogram, Percentiles};
 
-use crate::args::Output;
+use crate::ipc::IpcError;
 
-#[derive(Debug, Args)]
+/// `vsj check`: what this host offers a real-time loop.
+#[derive(Debug, Clone, Args)]
 pub struct CheckArgs {
     /// How long to measure sleep lateness, s (at 1 kHz, as the loop sleeps).
     #[arg(long, default_value_t = 3.0)]
-    seconds: f64,
+    pub seconds: f64,
     /// Event hops for the wake-up cost.
     #[arg(long, default_value_t = 3000, value_name = "N")]
-    hops: usize,
+    pub hops: usize,
+}
+
+/// Why `vsj check` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckError {
+    /// `--seconds` is outside (0, 600].
+    #[error("--seconds must be within (0, 600]")]
+    Seconds,
+    /// `--hops` is 0.
+    #[error("--hops must be at least 1")]
+    Hops,
+    /// This process's CPU set could not be read.
+    #[error("reading this process's CPUs")]
+    AllowedCpus(#[source] std::io::Error),
+    /// The wake-up probe failed.
+    #[error("measuring the wake-up cost")]
+    WakeUp(#[source] IpcError),
+    /// The sleep probe's thread panicked.
+    #[error("the sleep probe panicked")]
+    SleepProbePanicked,
+    /// The sleep probe measured nothing.
+    #[error("no sleeps measured")]
+    NoSleeps,
+    /// The report could not be written as JSON.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
 }
 
 #[derive(Debug, Serialize)]
@@ -96,20 +122,26 @@ struct Report {
     recommendation: Recommendation,
 }
 
-pub fn check(a: &CheckArgs, out: Output) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        a.seconds > 0.0 && a.seconds <= 600.0,
-        "--seconds must be within (0, 600]"
-    );
-    anyhow::ensure!(a.hops > 0, "--hops must be at least 1");
-    let allowed_cpus = vsj_rt::allowed_cpus().context("reading this process's CPUs")?;
+/// Runs `vsj check`: about `a.seconds` + 2 s of measurements, then the report on
+/// stdout (text, or with `json` one JSON object).
+///
+/// # Errors
+/// Bad arguments, this process's CPUs unreadable, or the wake-up probe failing (see
+/// [`ipc::event_wake_up`](crate::ipc::event_wake_up)).
+pub fn run(a: &CheckArgs, json: bool) -> Result<(), CheckError> {
+    if !(a.seconds > 0.0 && a.seconds <= 600.0) {
+        return Err(CheckError::Seconds);
+    }
+    if a.hops == 0 {
+        return Err(CheckError::Hops);
+    }
+    let allowed_cpus = vsj_rt::allowed_cpus().map_err(CheckError::AllowedCpus)?;
     let steal0 = probe::steal_ticks();
-    if !out.json {
+    if !json {
         eprintln!("vsj check: measuring for about {:.0} s", a.seconds + 2.0);
     }
     let fifo = probe::fifo_allowed(1);
-    let event_wake_up_us = crate::bench_ipc::event_wake_up(a.hops, a.hops / 10, &["bench", "ipc-peer"])
-        .context("measuring the wake-up cost")?;
+    let event_wake_up_us = crate::ipc::event_wake_up(a.hops, a.hops / 10).map_err(CheckError::WakeUp)?;
     let loop_cpu = allowed_cpus.last().copied();
     let seconds = a.seconds;
     let use_fifo = fifo.is_ok();
@@ -125,12 +157,12 @@ pub fn check(a: &CheckArgs, out: Output) -> anyhow::Result<()> {
         probe::sleep_lateness(Duration::from_millis(1), n.max(1))
     })
     .join()
-    .map_err(|_| anyhow::anyhow!("the sleep probe panicked"))?;
+    .map_err(|_| CheckError::SleepProbePanicked)?;
     let mut h = Histogram::new();
     for l in &lateness {
         h.record_ns(*l);
     }
-    let sleep_lateness_us = h.percentiles().context("no sleeps measured")?;
+    let sleep_lateness_us = h.percentiles().ok_or(CheckError::NoSleeps)?;
     let stalls: Vec<Stalls> = {
         let handles: Vec<_> = allowed_cpus
             .iter()
@@ -196,7 +228,12 @@ pub fn check(a: &CheckArgs, out: Output) -> anyhow::Result<()> {
         stalls,
         steal_ms,
     };
-    out.emit(&report, || text(&report))
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print!("{}", text(&report));
+    }
+    Ok(())
 }
 
 /// A sysfs CPU mask (hex words separated by commas, `3` or `00000000,00000003`) as bits,
