@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context as _, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
+use vsj_bench::Interrupted;
 use vsj_bus::client::SetpointClient;
 use vsj_bus::{
     Bus, CycleWaiter, ExternalTorque, Instance, MotorReference, Publisher, SensorSample, SetpointReason,
@@ -175,18 +176,6 @@ pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Out
         }
     }
 }
-
-/// Ctrl-C (or SIGTERM) during an experiment.
-#[derive(Debug)]
-struct Interrupted;
-
-impl std::fmt::Display for Interrupted {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("interrupted")
-    }
-}
-
-impl std::error::Error for Interrupted {}
 
 // ---------------------------------------------------------------------------------------
 // The bus side: samples in, setpoints, external torque and references out, safety.
