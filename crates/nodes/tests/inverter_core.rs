@@ -9,9 +9,12 @@
 mod inverter_bench;
 
 use inverter_bench::*;
-use vsj_bus::{JointSetpoint, SensorSample, SetpointReason, SetpointStatus};
+use vsj_bus::{JointSetpoint, MotorReference, SensorSample, SetpointReason, SetpointStatus};
 use vsj_control::{InversionError, JointTarget, MotorAngles};
-use vsj_nodes::inverter::{FAR_CYCLES, InverterEvent, REOFFER_PERIOD_NS, StatusReoffer};
+use vsj_nodes::inverter::{CycleOutput, FAR_CYCLES, InverterEvent, REOFFER_PERIOD_NS, StatusReoffer};
+
+const EXPERIMENT: u64 = MotorReference::EXPERIMENT_SETPOINT_ID;
+const HANDBACK: u64 = MotorReference::EXPERIMENT_HANDBACK_CYCLES;
 
 #[test]
 fn a_cold_start_moves_smoothly_from_the_measured_motors_to_the_initial_setpoint() {
@@ -260,6 +263,119 @@ fn the_far_re_plan_waits_for_a_running_transition() {
         let out = b.step(Some(s), &[], &[]);
         assert!(out.events.is_empty(), "{out:?}");
         b.motors = angles(&out.reference.expect("reference"));
+    }
+}
+
+/// An experiment's references, one per cycle, ramping the motors by 0.5 rad from `from`.
+fn experiment_ref(seq: u64, from: MotorAngles, k: u64) -> MotorReference {
+    let m = offset(from, 0.5 * k as f64 / 50.0);
+    MotorReference {
+        seq,
+        setpoint_id: EXPERIMENT,
+        theta_a_ref: m.theta_a,
+        theta_b_ref: m.theta_b,
+        ..MotorReference::default()
+    }
+}
+
+/// Runs a 50-cycle experiment on `b` (the motors follow its references), with `during`
+/// sent in its middle; returns the experiment's last reference and the events seen.
+fn run_experiment(b: &mut Bench, during: &[JointSetpoint]) -> (MotorAngles, Vec<InverterEvent>) {
+    let from = b.motors;
+    let mut events = Vec::new();
+    let mut last = from;
+    for k in 1..=50 {
+        let r = experiment_ref(b.seq + 1, from, k);
+        let setpoints = if k == 25 { during } else { &[] };
+        let out = b.cycle(setpoints, &[r]);
+        assert_eq!(out.reference, None, "the inverter stands aside");
+        assert!(out.statuses.is_empty(), "setpoints wait for the experiment's end");
+        events.extend(out.events);
+        last = angles(&r);
+        b.motors = last;
+    }
+    assert!(b.core.standing_aside());
+    (last, events)
+}
+
+/// Cycles after the experiment's last reference until the inverter publishes again;
+/// returns that step's output and the cycles it took.
+fn until_handed_back(b: &mut Bench) -> (CycleOutput, u64) {
+    for n in 1..=2 * HANDBACK {
+        let out = b.cycle(&[], &[]);
+        if out.reference.is_some() {
+            return (out, n);
+        }
+        assert!(out.events.is_empty(), "{out:?}");
+    }
+    panic!("no hand-back");
+}
+
+#[test]
+fn an_experiment_takes_the_references_and_hands_them_back_where_it_left_them() {
+    let mut b = Bench::holding(0.0, 7.0);
+    let (last, events) = run_experiment(&mut b, &[]);
+    assert_eq!(events, vec![InverterEvent::StandingAside], "said once");
+    let (out, waited) = until_handed_back(&mut b);
+    assert_eq!(waited, HANDBACK + 1, "takes over the cycle after the hand-back margin");
+    assert_eq!(out.events, vec![InverterEvent::ExperimentOver], "said once");
+    let r = out.reference.expect("reference");
+    assert_eq!(
+        angles(&r),
+        last,
+        "continues from the experiment's last reference, no jump"
+    );
+    assert!(!b.core.standing_aside());
+    // And holds there: the accepted setpoint is the joint where the experiment left it.
+    for _ in 0..300 {
+        let out = b.cycle(&[], &[]);
+        assert!(out.events.is_empty());
+        assert_eq!(angles(&out.reference.expect("reference")), last);
+    }
+    let acc = b.core.tracker().accepted();
+    let theta_j = b.sample(last, ENABLED).theta_j;
+    assert!((acc.theta_j - theta_j).abs() < 1e-12, "{acc:?}");
+}
+
+#[test]
+fn a_setpoint_sent_during_an_experiment_is_answered_at_the_hand_back() {
+    let mut b = Bench::holding(0.0, 7.0);
+    let sp = setpoint(11, 10.0, 7.0);
+    let (last, _) = run_experiment(&mut b, &[sp]);
+    let (out, _) = until_handed_back(&mut b);
+    assert_eq!(
+        out.events,
+        vec![InverterEvent::ExperimentOver, InverterEvent::Accepted(sp)]
+    );
+    assert_eq!(out.statuses.len(), 1);
+    assert!(out.statuses[0].is_accepted() && out.statuses[0].setpoint_id == 11);
+    let r = out.reference.expect("reference");
+    assert!(
+        distance(angles(&r), last) <= b.max_step_rad,
+        "the way to the setpoint starts at the experiment's last reference: {r:?} vs {last:?}"
+    );
+    b.motors = angles(&r);
+    b.settle();
+    assert!(distance(b.motors, b.motors_for(10.0, 7.0)) < 1e-9);
+}
+
+#[test]
+fn an_inverter_started_during_an_experiment_takes_over_at_its_end() {
+    let mut b = Bench::new();
+    b.motors = b.motors_for(15.0, 8.0);
+    let (last, events) = run_experiment(&mut b, &[]);
+    assert_eq!(
+        events,
+        vec![InverterEvent::StandingAside],
+        "no start-up move under an experiment"
+    );
+    let (out, _) = until_handed_back(&mut b);
+    assert_eq!(out.events, vec![InverterEvent::ExperimentOver]);
+    assert_eq!(angles(&out.reference.expect("reference")), last);
+    for _ in 0..100 {
+        let out = b.cycle(&[], &[]);
+        assert!(out.events.is_empty(), "no start-up later either: {out:?}");
+        assert_eq!(angles(&out.reference.expect("reference")), last);
     }
 }
 

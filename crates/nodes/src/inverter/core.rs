@@ -235,8 +235,14 @@ impl InverterCore {
         for r in input.references {
             self.gate.observe(r);
         }
+        // The gate at the newest sensor cycle: the cycle an experiment hands back in is the
+        // one the inverter resumes from the experiment's last reference and publishes again.
+        let (seq, theta_j) = input
+            .sample
+            .map_or((self.last_seq, self.last_theta_j), |s| (s.seq, s.theta_j));
+        let experiment = self.gate.poll(seq);
         let mut pending = input.setpoints.to_vec();
-        match self.gate.poll(self.last_seq) {
+        match experiment {
             Experiment::Idle => {}
             // Setpoints wait until the experiment ends.
             Experiment::Running => {
@@ -248,7 +254,7 @@ impl InverterCore {
             }
             Experiment::Ended(angles) => {
                 self.standing_aside = false;
-                self.tracker.resume(angles, self.last_theta_j);
+                self.tracker.resume(angles, theta_j);
                 out.events.push(InverterEvent::ExperimentOver);
                 pending.splice(0..0, self.deferred.drain(..));
             }
@@ -258,7 +264,8 @@ impl InverterCore {
         }
         out.reoffer = self.reoffer(input.now_ns);
         if let Some(s) = input.sample {
-            out.reference = self.cycle(s, &mut out.events);
+            let aside = experiment == Experiment::Running;
+            out.reference = self.cycle(s, aside, &mut out.events);
         }
         out
     }
@@ -302,11 +309,12 @@ impl InverterCore {
         }
     }
 
-    /// The sensor-cycle part: start-up, far re-plan, and the reference of sample `s`.
-    fn cycle(&mut self, s: &SensorSample, events: &mut Vec<InverterEvent>) -> Option<MotorReference> {
+    /// The sensor-cycle part: start-up, far re-plan, and the reference of sample `s`, or
+    /// none while an experiment publishes the references (`aside`).
+    fn cycle(&mut self, s: &SensorSample, aside: bool, events: &mut Vec<InverterEvent>) -> Option<MotorReference> {
         self.now_us = s.rig_time_us;
         (self.last_seq, self.last_theta_j) = (s.seq, s.theta_j);
-        if self.gate.running(s.seq) {
+        if aside {
             self.startup_done = true;
             return None; // the experiment publishes the references
         }
