@@ -4,33 +4,7 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-/// Exponential back-off: `initial`, `2 initial`, `4 initial`, ... capped at `max`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Backoff {
-    /// Delay before the first restart.
-    pub initial: Duration,
-    /// Longest delay.
-    pub max: Duration,
-}
-
-impl Backoff {
-    /// From a launch file's `backoff_ms = [initial, max]`.
-    #[must_use]
-    pub fn from_ms([initial, max]: [u64; 2]) -> Self {
-        Self {
-            initial: Duration::from_millis(initial),
-            max: Duration::from_millis(max.max(initial)),
-        }
-    }
-
-    /// The delay before restart number `attempt` (0 for the first restart of a
-    /// window).
-    #[must_use]
-    pub fn delay(&self, attempt: u32) -> Duration {
-        let factor = 1u32.checked_shl(attempt.min(31)).unwrap_or(u32::MAX);
-        self.initial.saturating_mul(factor).min(self.max)
-    }
-}
+pub use vsj_rt::backoff::Backoff;
 
 /// What to do after a process exited.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

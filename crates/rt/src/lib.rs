@@ -355,6 +355,7 @@ mod tests {
     }
 }
 
+pub mod backoff;
 pub mod clock;
 pub mod probe;
 

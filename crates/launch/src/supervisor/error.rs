@@ -111,7 +111,11 @@ impl LaunchError {
         }
     }
 
-    pub(super) fn bus(instance: &Instance, what: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> Self {
+    pub(super) fn bus(
+        instance: &Instance,
+        what: &'static str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
         LaunchError::Bus {
             instance: instance.clone(),
             what,

@@ -98,22 +98,8 @@ const MIN_ANSWER_POLL_NS: u64 = 50_000;
 const SLOW_ANSWERS_WARNING: u64 = 1_000;
 
 /// Reconnect delays: 50 ms doubling to 1 s.
-#[derive(Debug, Clone, Copy)]
-struct Backoff {
-    next: Duration,
-}
-
-impl Backoff {
-    const FIRST: Duration = Duration::from_millis(50);
-    const MAX: Duration = Duration::from_secs(1);
-    fn new() -> Backoff {
-        Backoff { next: Self::FIRST }
-    }
-    fn step(&mut self) -> Duration {
-        let d = self.next;
-        self.next = (self.next * 2).min(Self::MAX);
-        d
-    }
+fn reconnect_backoff() -> vsj_rt::backoff::BackoffSchedule {
+    vsj_rt::backoff::Backoff::from_ms([50, 1000]).schedule()
 }
 
 /// The I/O bridge's state between frames.
@@ -497,7 +483,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         path.display(),
         opts.wait.mode
     );
-    let mut backoff = Backoff::new();
+    let mut backoff = reconnect_backoff();
     'outer: loop {
         // (Re)connect.
         let port = loop {
@@ -512,7 +498,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                     } else {
                         PortState::Lost
                     };
-                    let wait = backoff.step();
+                    let wait = backoff.next_delay();
                     tracing::debug!("cannot open {}: {e}; retrying in {wait:?}", path.display());
                     b.publish_status();
                     b.health.tick();
@@ -621,8 +607,8 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         b.core.reset_link();
         b.health.set_state(HealthState::Fault);
         b.publish_status();
-        backoff = Backoff::new();
-        let _ = bus.sleep(backoff.step());
+        backoff = reconnect_backoff();
+        let _ = bus.sleep(backoff.next_delay());
     }
     b.health.set_state(HealthState::Stopping);
     b.publish_status();
@@ -640,15 +626,3 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
 
 /// The frame period assumed until the rig's clock tells the real one.
 const NOMINAL_PERIOD: Duration = Duration::from_millis(1);
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn backoff_doubles_to_a_cap() {
-        let mut b = Backoff::new();
-        let steps: Vec<u128> = (0..8).map(|_| b.step().as_millis()).collect();
-        assert_eq!(steps, vec![50, 100, 200, 400, 800, 1000, 1000, 1000]);
-    }
-}
