@@ -1,7 +1,5 @@
 //! `vsj-estimator`: the joint stiffness from the force sensors and the model.
 
-use std::path::PathBuf;
-
 use clap::Parser;
 
 /// Estimate the joint stiffness three ways (force sensors + model, eq. 16 from positions,
@@ -9,24 +7,17 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "vsj-estimator", version, about)]
 struct Args {
-    /// Instance name.
-    #[arg(long, env = "VSJ_INSTANCE")]
-    instance: Option<String>,
-    /// Rig parameter file.
-    #[arg(long, default_value = "config/rig.toml")]
-    rig: PathBuf,
+    #[command(flatten)]
+    stack: vsj_main::StackArgs,
 }
 
 fn main() {
-    vsj_main::init_tracing();
-    if let Err(e) = run(Args::parse()) {
-        vsj_main::exit_with(&e);
-    }
+    vsj_main::main_with(run);
 }
 
 fn run(a: Args) -> anyhow::Result<()> {
-    let instance = vsj_main::instance(a.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&a.rig))?;
+    let instance = a.stack.instance()?;
+    let rig = a.stack.load_rig()?;
     vsj_nodes::estimator::run(&instance, &rig)?;
     Ok(())
 }

@@ -9,27 +9,20 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "vsj-inverter", version, about)]
 struct Args {
-    /// Instance name.
-    #[arg(long, env = "VSJ_INSTANCE")]
-    instance: Option<String>,
-    /// Rig parameter file.
-    #[arg(long, default_value = "config/rig.toml")]
-    rig: PathBuf,
+    #[command(flatten)]
+    stack: vsj_main::StackArgs,
     /// Inverter settings.
     #[arg(long, default_value = "config/inverter.toml")]
     config: PathBuf,
 }
 
 fn main() {
-    vsj_main::init_tracing();
-    if let Err(e) = run(Args::parse()) {
-        vsj_main::exit_with(&e);
-    }
+    vsj_main::main_with(run);
 }
 
 fn run(a: Args) -> anyhow::Result<()> {
-    let instance = vsj_main::instance(a.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&a.rig))?;
+    let instance = a.stack.instance()?;
+    let rig = a.stack.load_rig()?;
     let cfg = vsj_nodes::inverter::InverterConfig::load(&vsj_main::resolve_config(&a.config))?;
     vsj_nodes::inverter::run(&instance, &rig, &cfg)?;
     Ok(())

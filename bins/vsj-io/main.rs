@@ -26,15 +26,12 @@ struct Args {
 }
 
 fn main() {
-    vsj_main::init_tracing();
-    if let Err(e) = run(Args::parse()) {
-        vsj_main::exit_with(&e);
-    }
+    vsj_main::main_with(run);
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
     let instance = vsj_main::instance(args.instance.as_deref())?;
-    let rig = vsj_model::RigParams::load(&vsj_main::resolve_config(&args.rig))?;
+    let rig = vsj_main::load_rig(&args.rig)?;
     let summary = vsj_nodes::io::run(vsj_nodes::io::IoOptions {
         instance,
         rig,

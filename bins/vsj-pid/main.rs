@@ -32,10 +32,7 @@ struct Args {
 }
 
 fn main() {
-    vsj_main::init_tracing();
-    if let Err(e) = run(Args::parse()) {
-        vsj_main::exit_with(&e);
-    }
+    vsj_main::main_with(run);
 }
 
 fn run(a: Args) -> anyhow::Result<()> {

@@ -44,6 +44,52 @@ pub fn instance(arg: Option<&str>) -> anyhow::Result<vsj_bus::Instance> {
     Ok(vsj_bus::Instance::from_env_or(arg)?)
 }
 
+/// A binary's whole `main`: logging, the arguments `A`, then `run`; an error is printed
+/// as one line and the process exits with status 1.
+pub fn main_with<A: clap::Parser>(run: impl FnOnce(A) -> anyhow::Result<()>) {
+    init_tracing();
+    if let Err(e) = run(A::parse()) {
+        exit_with(&e);
+    }
+}
+
+/// The options of a stack process that needs no more than its instance and rig file.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StackArgs {
+    /// Instance name.
+    #[arg(long, env = "VSJ_INSTANCE")]
+    pub instance: Option<String>,
+    /// Rig parameter file.
+    #[arg(long, default_value = "config/rig.toml")]
+    pub rig: PathBuf,
+}
+
+impl StackArgs {
+    /// The instance (see [`instance`]).
+    ///
+    /// # Errors
+    /// If the name is not a valid instance name.
+    pub fn instance(&self) -> anyhow::Result<vsj_bus::Instance> {
+        instance(self.instance.as_deref())
+    }
+
+    /// The rig file, loaded (see [`load_rig`]).
+    ///
+    /// # Errors
+    /// If it cannot be read or is not a valid rig file.
+    pub fn load_rig(&self) -> anyhow::Result<vsj_model::RigParams> {
+        load_rig(&self.rig)
+    }
+}
+
+/// The rig file `path` (resolved by [`resolve_config`]), loaded.
+///
+/// # Errors
+/// If it cannot be read or is not a valid rig file.
+pub fn load_rig(path: &Path) -> anyhow::Result<vsj_model::RigParams> {
+    Ok(vsj_model::RigParams::load(&resolve_config(path))?)
+}
+
 /// Print an error chain as one line (`error: ...`) and exit with status 1.
 pub fn exit_with(e: &anyhow::Error) -> ! {
     eprintln!("error: {}", format!("{e:#}").replace('\n', " "));

@@ -5,36 +5,9 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use vsj_wire::{
-    CommandFrame, Decoder, EnableFlags, Header, MAX_FRAME_LEN, SensorFrame, StatusFlags, encode_command, encode_sensor,
-};
+use vsj_wire::{Decoder, MAX_FRAME_LEN, encode_command, encode_sensor};
 
-fn sensor() -> (Header, SensorFrame) {
-    (
-        Header::sensor(1000, 1_000_000),
-        SensorFrame {
-            encoder_a: 12_345,
-            encoder_b: -6_789,
-            force_a_raw: 2_048,
-            force_b_raw: 1_990,
-            joint_raw: 8_192,
-            status: StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED,
-            last_command_seq: 998,
-        },
-    )
-}
-
-fn command() -> (Header, CommandFrame) {
-    (
-        Header::command(999, 1_000_000),
-        CommandFrame {
-            answers_seq: 1000,
-            torque_a_raw: -150,
-            torque_b_raw: 420,
-            enable: EnableFlags::BOTH,
-        },
-    )
-}
+use vsj_wire::examples::{example_command as command, example_sensor as sensor};
 
 /// Decodes `bytes` (one whole frame) with a long-lived decoder, as vsj-io does.
 fn decode_one(decoder: &mut Decoder, bytes: &[u8]) -> usize {

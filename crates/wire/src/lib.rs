@@ -82,6 +82,7 @@
 mod cobs;
 mod decode;
 mod encode;
+pub mod examples;
 mod flags;
 mod frame;
 

@@ -3,32 +3,7 @@
 
 use super::*;
 
-fn example_sensor() -> (Header, SensorFrame) {
-    (
-        Header::sensor(1000, 1_000_000),
-        SensorFrame {
-            encoder_a: 12_345,
-            encoder_b: -6_789,
-            force_a_raw: 2_048,
-            force_b_raw: 1_990,
-            joint_raw: 8_192,
-            status: StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED,
-            last_command_seq: 998,
-        },
-    )
-}
-
-fn example_command() -> (Header, CommandFrame) {
-    (
-        Header::command(999, 1_000_000),
-        CommandFrame {
-            answers_seq: 1000,
-            torque_a_raw: -150,
-            torque_b_raw: 420,
-            enable: EnableFlags::ENABLE_A | EnableFlags::ENABLE_B,
-        },
-    )
-}
+use crate::examples::{example_command, example_sensor};
 
 fn sensor_bytes(header: &Header, body: &SensorFrame) -> Vec<u8> {
     let mut buf = [0u8; MAX_FRAME_LEN];

@@ -374,19 +374,10 @@ fn announce(slave: &Path, link: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use vsj_wire::{StatusFlags, decode_frame};
+    use vsj_wire::decode_frame;
 
     fn sample_frame() -> [u8; SENSOR_FRAME_LEN] {
-        let header = Header::sensor(1000, 1_000_000);
-        let body = vsj_wire::SensorFrame {
-            encoder_a: 12_345,
-            encoder_b: -6_789,
-            force_a_raw: 2_048,
-            force_b_raw: 1_990,
-            joint_raw: 8_192,
-            status: StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED,
-            last_command_seq: 998,
-        };
+        let (header, body) = vsj_wire::examples::example_sensor();
         let mut out = [0u8; SENSOR_FRAME_LEN];
         let n = vsj_wire::encode_sensor(&header, &body, &mut out).expect("fits");
         assert_eq!(n, SENSOR_FRAME_LEN);
