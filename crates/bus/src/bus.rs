@@ -259,51 +259,51 @@ impl Bus {
     fn open_pubsub<T: Message>(&self) -> Result<PsFactory<T>, PortError> {
         let topic = T::TOPIC;
         let qos = topic.qos();
-        let name = service_name(&topic.service_name()).map_err(|e| PortError::Service {
-            instance: self.instance.clone(),
+        self.open_service(
             topic,
-            source: src(e),
-        })?;
-        let mut attempt = 0;
-        loop {
-            let result = self
-                .node
-                .service_builder(&name)
-                .publish_subscribe::<T>()
-                .max_publishers(qos.max_publishers)
-                .max_subscribers(qos.max_subscribers)
-                .max_nodes(qos.max_nodes)
-                .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
-                .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
-                .history_size(qos.history_size)
-                .enable_safe_overflow(qos.enable_safe_overflow)
-                .open_or_create();
-            match result {
-                Ok(service) => return Ok(service),
-                Err(e) if attempt < OPEN_RETRIES && pubsub_is_transient(e) => {
-                    attempt += 1;
-                    std::thread::sleep(OPEN_RETRY_DELAY);
-                }
-                Err(e) if pubsub_is_incompatible(e) => {
-                    return Err(PortError::Incompatible {
-                        instance: self.instance.clone(),
-                        topic,
-                        source: src(e),
-                    });
-                }
-                Err(e) => {
-                    return Err(PortError::Service {
-                        instance: self.instance.clone(),
-                        topic,
-                        source: src(e),
-                    });
-                }
-            }
-        }
+            |node, name| {
+                node.service_builder(name)
+                    .publish_subscribe::<T>()
+                    .max_publishers(qos.max_publishers)
+                    .max_subscribers(qos.max_subscribers)
+                    .max_nodes(qos.max_nodes)
+                    .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
+                    .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
+                    .history_size(qos.history_size)
+                    .enable_safe_overflow(qos.enable_safe_overflow)
+                    .open_or_create()
+            },
+            pubsub_is_transient,
+            pubsub_is_incompatible,
+        )
     }
 
     pub(crate) fn open_event(&self, topic: Topic) -> Result<EventFactory, PortError> {
         let qos = topic.qos();
+        self.open_service(
+            topic,
+            |node, name| {
+                node.service_builder(name)
+                    .event()
+                    .max_listeners(qos.max_listeners)
+                    .max_notifiers(qos.max_notifiers)
+                    .max_nodes(qos.max_nodes)
+                    .open_or_create()
+            },
+            event_is_transient,
+            event_is_incompatible,
+        )
+    }
+
+    /// Opens or creates `topic`'s service with `build`, retrying a transient failure
+    /// (another process creating it at the same moment) up to `OPEN_RETRIES` times.
+    fn open_service<S, E: Copy + std::error::Error + Send + Sync + 'static>(
+        &self,
+        topic: Topic,
+        mut build: impl FnMut(&Node<Svc>, &ServiceName) -> Result<S, E>,
+        transient: fn(E) -> bool,
+        incompatible: fn(E) -> bool,
+    ) -> Result<S, PortError> {
         let name = service_name(&topic.service_name()).map_err(|e| PortError::Service {
             instance: self.instance.clone(),
             topic,
@@ -311,21 +311,13 @@ impl Bus {
         })?;
         let mut attempt = 0;
         loop {
-            let result = self
-                .node
-                .service_builder(&name)
-                .event()
-                .max_listeners(qos.max_listeners)
-                .max_notifiers(qos.max_notifiers)
-                .max_nodes(qos.max_nodes)
-                .open_or_create();
-            match result {
+            match build(&self.node, &name) {
                 Ok(service) => return Ok(service),
-                Err(e) if attempt < OPEN_RETRIES && event_is_transient(e) => {
+                Err(e) if attempt < OPEN_RETRIES && transient(e) => {
                     attempt += 1;
                     std::thread::sleep(OPEN_RETRY_DELAY);
                 }
-                Err(e) if event_is_incompatible(e) => {
+                Err(e) if incompatible(e) => {
                     return Err(PortError::Incompatible {
                         instance: self.instance.clone(),
                         topic,
