@@ -1,0 +1,113 @@
+//! What the joint is doing: vsj-estimator's [`StiffnessEstimate`], the simulator's
+//! [`SimTruth`], and the [`ExternalTorque`] the simulator applies.
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+/// Joint stiffness estimates from vsj-estimator, on
+/// [`Topic::Stiffness`](crate::Topic::Stiffness).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::StiffnessEstimateV1")]
+pub struct StiffnessEstimate {
+    /// The [`SensorSample::seq`](crate::SensorSample::seq) of the newest sample used.
+    pub seq: u64,
+    /// `CLOCK_MONOTONIC` when the estimate was published, ns.
+    pub stamp_ns: u64,
+    /// Joint angle the estimate refers to, rad.
+    pub theta_j: f64,
+    /// Stiffness from the measured string forces and the model, N m/rad.
+    pub force_model: f64,
+    /// Stiffness from the motor positions and the model alone, N m/rad.
+    pub position_model: f64,
+    /// Online (identification) estimate, N m/rad.
+    pub online: f64,
+    /// Which estimates are valid: [`StiffnessEstimate::FORCE_MODEL_VALID`],
+    /// [`StiffnessEstimate::POSITION_MODEL_VALID`], [`StiffnessEstimate::ONLINE_VALID`].
+    pub valid: u32,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: u32,
+}
+
+impl StiffnessEstimate {
+    /// `valid`: `force_model` holds a value.
+    pub const FORCE_MODEL_VALID: u32 = 1 << 0;
+    /// `valid`: `position_model` holds a value.
+    pub const POSITION_MODEL_VALID: u32 = 1 << 1;
+    /// `valid`: `online` holds a value (enough excitation so far).
+    pub const ONLINE_VALID: u32 = 1 << 2;
+}
+
+/// The simulator's ground truth, for tests and the dashboard, on
+/// [`Topic::SimTruth`](crate::Topic::SimTruth). Never used for control.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::SimTruthV2")]
+pub struct SimTruth {
+    /// Frame sequence number of the sensor frame sent for this state.
+    pub seq: u64,
+    /// Simulated rig clock, µs.
+    pub rig_time_us: u64,
+    /// `CLOCK_MONOTONIC` when the frame had been written to the pty, ns (0: not sent,
+    /// no host). With vsj-io's [`CycleTiming::rx_ns`](crate::CycleTiming::rx_ns) of the
+    /// same seq it gives the line's delivery time.
+    pub sent_ns: u64,
+    /// True joint angle, rad.
+    pub theta_j: f64,
+    /// True joint angular velocity, rad/s.
+    pub omega_j: f64,
+    /// True small-signal joint stiffness S_j, N m/rad.
+    pub stiffness: f64,
+    /// True joint damping b_j, N m s/rad.
+    pub damping: f64,
+    /// True motor A angle, rad.
+    pub theta_a: f64,
+    /// True motor B angle, rad.
+    pub theta_b: f64,
+    /// True motor A angular velocity, rad/s.
+    pub omega_a: f64,
+    /// True motor B angular velocity, rad/s.
+    pub omega_b: f64,
+    /// Torque applied to motor A (after firmware limits), N m.
+    pub torque_a: f64,
+    /// Torque applied to motor B, N m.
+    pub torque_b: f64,
+    /// External torque acting on the joint, N m.
+    pub tau_e: f64,
+    /// [`SimTruth::MOTOR_A_ENABLED`] | [`SimTruth::MOTOR_B_ENABLED`].
+    pub motors_enabled: u8,
+    /// 1 if the firmware watchdog has tripped (motors off until re-enabled), else 0.
+    pub watchdog_tripped: u8,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: [u8; 6],
+}
+
+impl SimTruth {
+    /// `motors_enabled`: motor A is powered.
+    pub const MOTOR_A_ENABLED: u8 = 1 << 0;
+    /// `motors_enabled`: motor B is powered.
+    pub const MOTOR_B_ENABLED: u8 = 1 << 1;
+}
+
+/// An external torque on the simulated link, for experiments (release tests, pushes).
+/// Only the rig simulator listens; a real rig has no such input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::ExternalTorqueV1")]
+pub struct ExternalTorque {
+    /// When it was sent, ns.
+    pub stamp_ns: u64,
+    /// Torque on the link, N m (eq. 13 sign convention).
+    pub tau_e: f64,
+}
+
+// Layout guards: if one of these fails, a field was added, removed or resized.
+// Bump the version in that type's `type_name` and update the size here.
+const _: () = {
+    use core::mem::size_of;
+    assert!(size_of::<StiffnessEstimate>() == 56);
+    assert!(size_of::<SimTruth>() == 120);
+    assert!(size_of::<ExternalTorque>() == 16);
+};
