@@ -4,9 +4,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use clap::builder::PossibleValue;
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
-use vsj_control::{ExactInverter, JointTarget, PolyInverter};
+use vsj_control::{ExactInverter, JointTarget, Method, PolyInverter};
 use vsj_model::RigParams;
 
 use crate::args::{Output, parse_angle, parse_finite};
@@ -36,12 +37,23 @@ pub enum ModelCommand {
     },
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Method {
-    /// Exact: one cubic per request (model notes item 6).
-    Exact,
-    /// The paper's polynomial fit of 1/sqrt(p^2 + r^2 theta^2).
-    Poly,
+/// `--method`: a [`Method`] as a command-line value (vsj-control does not depend on clap,
+/// and the orphan rule keeps `ValueEnum` for its type out of this crate).
+#[derive(Debug, Clone, Copy)]
+pub struct MethodArg(pub Method);
+
+impl ValueEnum for MethodArg {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[MethodArg(Method::Exact), MethodArg(Method::Poly)]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        let help = match self.0 {
+            Method::Exact => "Exact: one cubic per request (model notes item 6)",
+            Method::Poly => "The paper's polynomial fit of 1/sqrt(p^2 + r^2 theta^2)",
+        };
+        Some(PossibleValue::new(self.0.name()).help(help))
+    }
 }
 
 #[derive(Debug, Args)]
@@ -56,8 +68,8 @@ pub struct InvertArgs {
     #[arg(long, value_parser = parse_finite, allow_hyphen_values = true, default_value_t = 0.0)]
     tau_e: f64,
     /// Inversion method.
-    #[arg(long, value_enum, default_value_t = Method::Exact)]
-    method: Method,
+    #[arg(long, value_enum, default_value_t = MethodArg(Method::Exact))]
+    method: MethodArg,
     /// Total order of the polynomial (method poly).
     #[arg(long, default_value_t = 3)]
     order: usize,
@@ -201,7 +213,7 @@ pub fn invert(rig: &Path, a: &InvertArgs, out: Output) -> anyhow::Result<()> {
         stiffness: a.stiffness,
         tau_e: a.tau_e,
     };
-    let v = match a.method {
+    let v = match a.method.0 {
         Method::Exact => {
             let m = exact.invert(&target)?;
             InvertOut {

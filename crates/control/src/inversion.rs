@@ -10,7 +10,7 @@
 //! motor angle follows from eq. (5): `L_i = L0 s_i / (s_i - phi_i)`,
 //! `theta_i = sqrt(L_i^2 - p_i^2) / r`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use vsj_model::{JointModel, MotorParams, RigParams};
 
 /// A joint setpoint for the inversion.
@@ -142,6 +142,29 @@ impl InversionLimits {
             theta_max: motor.theta_max_rad,
             torque_max: motor.torque_max_nm,
             min_tension_n: 0.0,
+        }
+    }
+}
+
+/// Which inversion computes the motor references: the exact one ([`ExactInverter`]) or
+/// the paper's polynomial method ([`PolyInverter`](crate::PolyInverter)). Named
+/// `exact` / `poly` in `config/inverter.toml` (`method`) and on the command line
+/// (`vsj invert --method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Exact: one cubic per request (model notes item 6).
+    Exact,
+    /// The paper's polynomial fit of 1/sqrt(p^2 + r^2 theta^2).
+    Poly,
+}
+
+impl Method {
+    /// The method's name, as configuration files and the command line spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Exact => "exact",
+            Method::Poly => "poly",
         }
     }
 }

@@ -27,7 +27,7 @@ pub mod trajectory;
 
 pub use envelope::{EnvelopePoint, envelope};
 pub use estimator::{LowPass, OnlineEstimate, OnlineStiffness, force_model_stiffness, position_model_stiffness};
-pub use inversion::{ExactInverter, InversionError, InversionLimits, JointTarget, MotorAngles, StiffnessRange};
+pub use inversion::{ExactInverter, InversionError, InversionLimits, JointTarget, Method, MotorAngles, StiffnessRange};
 pub use pid::{Pid, PidGains, PidOutput};
 pub use poly::{FitError, InvSqrtPoly, PolyInversion, PolyInverter};
 pub use trajectory::{ReferencePoint, TrajectoryLimits, Transition};

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use proptest::prelude::*;
 use serde_json::Value;
-use vsj_control::{ExactInverter, InversionError, JointTarget, PolyInverter};
+use vsj_control::{ExactInverter, InversionError, JointTarget, Method, PolyInverter};
 use vsj_model::RigParams;
 
 fn rig(file: &str) -> RigParams {
@@ -286,4 +286,13 @@ fn polynomial_answers_are_admissible_or_rejected() {
         }
     }
     assert!(ok > 500, "most requests are served: {ok} ok, {rejected} rejected");
+}
+
+#[test]
+fn method_names_are_their_serialized_names() {
+    for m in [Method::Exact, Method::Poly] {
+        let json = serde_json::to_string(&m).expect("serializes");
+        assert_eq!(json, format!("\"{}\"", m.name()));
+        assert_eq!(serde_json::from_str::<Method>(&json).expect("parses"), m);
+    }
 }

@@ -33,16 +33,7 @@ pub use self::core::{
 };
 pub use self::gate::{Experiment, ExperimentGate};
 pub use self::tracker::{FAR_RAD, InitialClamp, SetpointTracker, status_for, status_of_accepted};
-
-/// Which inversion computes the motor references.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    /// Exact (one cubic per request).
-    Exact,
-    /// The paper's polynomial fit.
-    Poly,
-}
+pub use vsj_control::Method;
 
 /// `config/inverter.toml`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
