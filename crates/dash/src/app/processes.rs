@@ -17,7 +17,7 @@ pub struct ProcessRow {
     pub pid: u32,
     /// Launcher state name, or the health state without a launcher.
     pub state: &'static str,
-    /// The launcher state is [`ProcessState::Failed.code()`] or the health is FAULT.
+    /// The launcher state is [`ProcessState::Failed`] or the health is FAULT.
     pub bad: bool,
     /// Restarts (launcher only).
     pub restarts: Option<u32>,
