@@ -1,5 +1,6 @@
-//! The vsj terminal dashboard: watch a running stack over SSH, and with `--control`
-//! steer its setpoint and start a controller swap.
+//! The operator's views of a running stack: the terminal dashboard, to watch it over
+//! SSH and with `--control` steer its setpoint and start a controller swap; and the
+//! one-shot snapshot of `vsj status`, as text or JSON.
 //!
 //! - [`app`]: the state ([`App`]), folded from one [`Snapshot`] of bus data per tick by
 //!   the pure [`App::update`]; user actions through [`App::apply`].
@@ -7,6 +8,8 @@
 //! - [`feed`]: the bus subscriptions that fill a [`Snapshot`].
 //! - [`run`]: the terminal loop: poll the bus, update, draw (at most 30 frames a
 //!   second, only when something changed), wait for a key until the next tick.
+//! - [`status`]: [`status::snapshot`] of a running stack for `vsj status`, a
+//!   [`status::StatusSnapshot`] that serializes to its JSON and renders its text.
 //!
 //! # Example: render a synthetic state without a bus or a terminal
 //!
@@ -31,6 +34,7 @@
 
 pub mod app;
 pub mod feed;
+pub mod status;
 pub mod ui;
 
 use std::sync::mpsc;
