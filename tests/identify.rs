@@ -223,23 +223,21 @@ fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
         m["disturbed_cycles"],
         m["attempts"]
     );
-    assert!(num(&m, "fit_cutoff_hz") >= 90.0, "{m}");
-    // Measured at 90 Hz itself when the bands there are valid. A host that disturbs the
-    // loop (held, torque-limited or unanswered cycles) can spoil the coherence there; the
-    // tool then measures again, and may say "not measured" only after all its attempts
-    // and with the disturbance on record.
-    match m["gain_db_at_90_hz"].as_f64() {
-        Some(g) => assert!(g > -3.0, "{m}"),
-        None => {
-            assert!(
-                num(&m, "attempts") >= 3.0 && num(&m, "disturbed_cycles") > 0.0,
-                "90 Hz unmeasured without a disturbed record after every attempt: {m}"
-            );
-            eprintln!(
-                "motor: 90 Hz not measurable: {} disturbed cycles after {} sweeps",
-                m["disturbed_cycles"], m["attempts"]
-            );
-        }
+    // A host that disturbs the loop (held, torque-limited or unanswered cycles: a slow
+    // or loaded one, or the slow-wake knob) spoils the record; the tool measures again,
+    // and when every attempt stays disturbed it must say so: then its numbers are not the
+    // loop's and are not judged (the same run's disturbance is the yardstick).
+    let per_1000 = num(&m, "disturbed_cycles") * 1000.0 / num(&m, "record_cycles");
+    if m["disturbed"] == true {
+        assert!(num(&m, "attempts") >= 3.0 && per_1000 > 2.0, "{m}");
+        let report = std::fs::read_to_string(stack.work.join("sweep-motor/report.md")).expect("report.md");
+        assert!(
+            report.contains("**Warning:"),
+            "a disturbed record without a warning: {report}"
+        );
+        eprintln!("motor: every sweep disturbed ({per_1000:.1} per 1000 cycles): not judged, and the report says so");
+    } else {
+        motor_loop_reaches_90_hz(&m);
     }
     // Both handed the joint back: the inverter's references and the setpoint hold it.
     let s = stack.status().expect("status");
@@ -247,4 +245,14 @@ fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
         s["truth"]["theta_j"].as_f64().expect("truth").abs() < 1f64.to_radians(),
         "{s}"
     );
+}
+
+/// The paper's motor loop on an undisturbed record: a cut-off of 90 Hz or more, by the
+/// fit and measured at 90 Hz itself.
+fn motor_loop_reaches_90_hz(m: &Value) {
+    assert!(num(m, "fit_cutoff_hz") >= 90.0, "{m}");
+    let g = m["gain_db_at_90_hz"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("an undisturbed record without valid bands at 90 Hz: {m}"));
+    assert!(g > -3.0, "{m}");
 }

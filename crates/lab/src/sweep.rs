@@ -139,6 +139,11 @@ pub struct SweepResult {
     pub hold_cycles: usize,
     /// Held, torque-limited or unanswered cycles of the analysed record.
     pub disturbed_cycles: usize,
+    /// Cycles in the analysed record.
+    pub record_cycles: usize,
+    /// Whether the analysed record is disturbed beyond [`MAX_DISTURBED_PER_1000`] even
+    /// after the repeats: its numbers are not those of the linear loop (the report warns).
+    pub disturbed: bool,
     /// Sweeps run to get this one (more than one: the others were disturbed).
     pub attempts: usize,
     /// Joint sweep: the comparison with eq. (18).

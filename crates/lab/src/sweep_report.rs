@@ -138,6 +138,8 @@ pub(crate) fn write_sweep(lab: &Lab, plan: &SweepPlan, m: &Measured, dir: &Path)
         ambiguous_reference_cycles: d.ambiguous,
         hold_cycles: d.hold,
         disturbed_cycles: d.disturbed_cycles(),
+        record_cycles: d.t.len(),
+        disturbed: d.disturbed_cycles() * 1000 > d.t.len() * MAX_DISTURBED_PER_1000,
         attempts: m.attempts,
         eq18: eq18.clone(),
         summary: String::new(),
