@@ -229,7 +229,7 @@ fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
     // loop's and are not judged (the same run's disturbance is the yardstick).
     let per_1000 = num(&m, "disturbed_cycles") * 1000.0 / num(&m, "record_cycles");
     if m["disturbed"] == true {
-        assert!(num(&m, "attempts") >= 3.0 && per_1000 > 2.0, "{m}");
+        assert!(num(&m, "attempts") >= 3.0 && per_1000 > 0.0, "{m}");
         let report = std::fs::read_to_string(stack.work.join("sweep-motor/report.md")).expect("report.md");
         assert!(
             report.contains("**Warning:"),

@@ -141,8 +141,9 @@ pub struct SweepResult {
     pub disturbed_cycles: usize,
     /// Cycles in the analysed record.
     pub record_cycles: usize,
-    /// Whether the analysed record is disturbed beyond [`MAX_DISTURBED_PER_1000`] even
-    /// after the repeats: its numbers are not those of the linear loop (the report warns).
+    /// Whether the analysed record is still disturbed after the repeats: more than
+    /// [`MAX_DISTURBED_PER_1000`] disturbed cycles, or some and without the sweep's result.
+    /// Its numbers are then not those of the linear loop (the report warns).
     pub disturbed: bool,
     /// Sweeps run to get this one (more than one: the others were disturbed).
     pub attempts: usize,
@@ -186,6 +187,8 @@ pub(crate) struct Measured {
     pub(crate) analysis: SweepAnalysis,
     /// How many sweeps were run.
     pub(crate) attempts: usize,
+    /// Still disturbed after them (see [`SweepResult::disturbed`]).
+    pub(crate) disturbed: bool,
 }
 
 /// Whether an analysis has what the sweep is for: a motor sweep the gain at
@@ -448,6 +451,7 @@ fn measure(
             data,
             analysis,
             attempts: attempt,
+            disturbed: false,
         };
         if best.as_ref().is_none_or(|b| rank(&this) > rank(b)) {
             best = Some(this);
@@ -457,7 +461,8 @@ fn measure(
         let (disturbed, n) = (b.data.disturbed_cycles(), b.data.t.len());
         let complete = has_its_result(target, chirp, &b.analysis);
         let too_disturbed = disturbed * 1000 > n * MAX_DISTURBED_PER_1000;
-        if attempt == SWEEP_ATTEMPTS || !(too_disturbed || (!complete && disturbed > 0)) {
+        b.disturbed = too_disturbed || (!complete && disturbed > 0);
+        if attempt == SWEEP_ATTEMPTS || !b.disturbed {
             break;
         }
         progress.note(&format!(

@@ -139,7 +139,7 @@ pub(crate) fn write_sweep(lab: &Lab, plan: &SweepPlan, m: &Measured, dir: &Path)
         hold_cycles: d.hold,
         disturbed_cycles: d.disturbed_cycles(),
         record_cycles: d.t.len(),
-        disturbed: d.disturbed_cycles() * 1000 > d.t.len() * MAX_DISTURBED_PER_1000,
+        disturbed: m.disturbed,
         attempts: m.attempts,
         eq18: eq18.clone(),
         summary: String::new(),
@@ -326,6 +326,12 @@ fn disturbance(d: &SweepData, at_limit: usize) -> Option<String> {
     }
     if at_limit > 0 {
         why.push(format!("the motor torque was at its limit in {at_limit} cycles"));
+    }
+    if d.unanswered > 0 {
+        why.push(format!(
+            "the controller's answer was not seen in time in {} cycles",
+            d.unanswered
+        ));
     }
     if d.stale * 100 > n {
         why.push(format!(
