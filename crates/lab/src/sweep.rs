@@ -142,7 +142,8 @@ pub struct SweepResult {
     /// Cycles in the analysed record.
     pub record_cycles: usize,
     /// Whether the analysed record is still disturbed after the repeats: more than
-    /// [`MAX_DISTURBED_PER_1000`] disturbed cycles, or some and without the sweep's result.
+    /// [`MAX_DISTURBED_PER_1000`] disturbed cycles, any cycle at the torque limit, or some
+    /// disturbed cycles and no result.
     /// Its numbers are then not those of the linear loop (the report warns).
     pub disturbed: bool,
     /// Sweeps run to get this one (more than one: the others were disturbed).
@@ -461,7 +462,10 @@ fn measure(
         let (disturbed, n) = (b.data.disturbed_cycles(), b.data.t.len());
         let complete = has_its_result(target, chirp, &b.analysis);
         let too_disturbed = disturbed * 1000 > n * MAX_DISTURBED_PER_1000;
-        b.disturbed = too_disturbed || (!complete && disturbed > 0);
+        // A cycle at the torque limit makes the loop non-linear: such a record does not
+        // give the linear loop's response either.
+        let saturated = b.data.torque_limit_cycles() > 0;
+        b.disturbed = too_disturbed || saturated || (!complete && disturbed > 0);
         if attempt == SWEEP_ATTEMPTS || !b.disturbed {
             break;
         }
