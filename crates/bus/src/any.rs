@@ -7,7 +7,7 @@ use crate::error::{PortError, ReceiveError, WaitError};
 use crate::topic::Topic;
 use crate::types::{
     CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
-    SetpointStatus, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
+    SetpointStatus, SimFault, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
 };
 use crate::wait::Waiter;
 
@@ -114,4 +114,5 @@ any_topic! {
     CycleTiming(CycleTiming),
     SwapRequest(SwapRequest),
     SwapStatus(SwapStatus),
+    SimFault(SimFault),
 }

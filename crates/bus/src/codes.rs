@@ -122,6 +122,41 @@ wire_code! {
         Stopping = 4 => "stopping",
         /// Stopped working because of an error.
         Fault = 5 => "fault",
+        /// Alive, waiting for something outside vsj before it can do its job (vsj-io: the
+        /// rig's port is not there yet). The launcher keeps waiting, up to the process's
+        /// `ready_timeout_ms`, and says so.
+        Waiting = 6 => "waiting",
+    }
+}
+
+wire_code! {
+    /// vsj-io's safety state ([`IoStatus::safety`](crate::IoStatus::safety)): why the
+    /// motors are (not) driven by the controller. See docs/protocol.md, "What vsj-io does".
+    pub enum SafetyState: u8 {
+        /// The controller drives the motors (or vsj-io's hold law when it is late).
+        Normal = 0 => "normal",
+        /// The rig is disarmed (power-up, watchdog): vsj-io answers with disables to re-arm it.
+        Disarmed = 1 => "disarmed",
+        /// Re-enabling after an outage: hold law, controllers re-initialising.
+        Reenabling = 2 => "re-enabling",
+        /// The rig flags its sensors faulty: torques frozen at their recent mean.
+        SensorFault = 3 => "sensor-fault",
+        /// The sensor fault lasted too long: motors off until it clears.
+        SensorFaultOff = 4 => "sensor-fault-off",
+        /// E-stop pressed, or released and not yet re-armed by the operator (`vsj arm`).
+        Estop = 5 => "e-stop",
+        /// The rig's watchdog tripped and the rig file asks for the operator (`vsj arm`).
+        WatchdogAwaitingArm = 6 => "watchdog-awaiting-arm",
+        /// The joint is at an end stop: hold law, controller ignored.
+        EndStop = 7 => "end-stop",
+        /// The measured frame rate differs from `io.frame_rate_hz`: motors not enabled.
+        RateMismatch = 8 => "rate-mismatch",
+        /// A new link (connect, rig restart): checking the frames are live before enabling.
+        CheckingLink = 9 => "checking-link",
+        /// vsj-io is stopping: disables sent.
+        Stopping = 10 => "stopping",
+        /// No frames from the rig.
+        NoLink = 11 => "no-link",
     }
 }
 

@@ -84,7 +84,9 @@ pub mod wait;
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
 pub use any::{AnySample, AnySubscriber};
 pub use bus::{Bus, Publisher, Subscriber, request_shutdown, shutdown_requested};
-pub use codes::{ExitKind, HealthState, PortState, ProcessRole, ProcessState, SetpointReason, SwapStage, UnknownCode};
+pub use codes::{
+    ExitKind, HealthState, PortState, ProcessRole, ProcessState, SafetyState, SetpointReason, SwapStage, UnknownCode,
+};
 pub use error::{
     AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, ReceiveError, RpcError,
     Source, WaitError,
@@ -98,7 +100,7 @@ pub use topic::{
 pub use types::{
     ActivateRequest, ActivateResponse, CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MAX_PROCESSES,
     MotorReference, PROCESS_NAME_LEN, ProcessEntry, ProcessTable, SWAP_TEXT_LEN, SensorSample, SetpointStatus,
-    SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand, WaitReport,
+    SimFault, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand, WaitReport,
 };
 pub use wait::slow_wake::{SLOW_WAKE_ENV, slow_wake};
 pub use wait::{

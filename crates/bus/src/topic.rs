@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::error::{InstanceError, ParseTopicError};
 use crate::types::{
     CycleTiming, ExternalTorque, Health, IoStatus, JointSetpoint, MotorReference, ProcessTable, SensorSample,
-    SetpointStatus, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
+    SetpointStatus, SimFault, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand,
 };
 
 /// A publish-subscribe topic of the vsj process set. Each topic has exactly one
@@ -45,11 +45,13 @@ pub enum Topic {
     SwapRequest,
     /// [`SwapStatus`], the launcher -> `vsj swap`, dash.
     SwapStatus,
+    /// [`SimFault`], `vsj fault` -> vsj-rig-sim (fault injection).
+    SimFault,
 }
 
 impl Topic {
     /// Every topic, in a stable order.
-    pub const ALL: [Topic; 14] = [
+    pub const ALL: [Topic; 15] = [
         Topic::Sensors,
         Topic::Torque,
         Topic::Reference,
@@ -64,6 +66,7 @@ impl Topic {
         Topic::CycleTiming,
         Topic::SwapRequest,
         Topic::SwapStatus,
+        Topic::SimFault,
     ];
 
     /// The short name used on the command line (`vsj echo sensors`) and in the
@@ -85,6 +88,7 @@ impl Topic {
             Topic::CycleTiming => "cycle-timing",
             Topic::SwapRequest => "swap-request",
             Topic::SwapStatus => "swap-status",
+            Topic::SimFault => "sim-fault",
         }
     }
 
@@ -121,7 +125,7 @@ impl Topic {
             // Processes: only the launcher publishes; a late `vsj status` gets the last
             // table (history 1).
             // A request acts once: no history, so a restarted launcher never replays one.
-            Topic::SwapRequest => Qos {
+            Topic::SwapRequest | Topic::SimFault => Qos {
                 max_publishers: 8,
                 history_size: 0,
                 ..Qos::STATE
@@ -299,6 +303,7 @@ message! {
     CycleTiming => CycleTiming,
     SwapRequest => SwapRequest,
     SwapStatus => SwapStatus,
+    SimFault => SimFault,
 }
 
 /// Name of an isolated vsj instance: `[A-Za-z0-9-]{1,32}`.
@@ -477,6 +482,7 @@ mod tests {
             CycleTiming::TOPIC,
             SwapRequest::TOPIC,
             SwapStatus::TOPIC,
+            SimFault::TOPIC,
         ];
         let mut sorted = topics.to_vec();
         sorted.sort();

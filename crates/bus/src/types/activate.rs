@@ -17,6 +17,13 @@ pub struct ActivateRequest {
     pub from_seq: u64,
 }
 
+impl ActivateRequest {
+    /// `controller_id` of the operator's arm (`vsj arm`): not a controller, but the
+    /// deliberate action that releases vsj-io's latch after an E-stop (or a watchdog trip
+    /// with `io.rearm_after_watchdog = "operator"`).
+    pub const OPERATOR_ARM: u64 = u64::MAX;
+}
+
 /// vsj-io's answer to an [`ActivateRequest`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
@@ -46,6 +53,14 @@ impl ActivateResponse {
     pub const INVALID_ID: u32 = 2;
     /// `reason`: another switch is pending.
     pub const BUSY: u32 = 3;
+    /// `reason`: an operator arm ([`ActivateRequest::OPERATOR_ARM`]) released vsj-io's
+    /// latch: the motors may be re-enabled (gently, after the rig's re-arm handshake).
+    pub const ARMED: u32 = 4;
+    /// `reason`: an operator arm found nothing latched (no E-stop or watchdog trip
+    /// waiting for the operator).
+    pub const ARM_NOT_REQUIRED: u32 = 5;
+    /// `reason`: an operator arm was refused: the rig still reports its E-stop active.
+    pub const ESTOP_ACTIVE: u32 = 6;
 
     /// Whether the switch was accepted.
     #[must_use]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 /// answers it with a [`TorqueCommand`] carrying the same `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::SensorSampleV1")]
+#[type_name("vsj::SensorSampleV2")]
 pub struct SensorSample {
     /// Frame sequence number assigned by the rig (increments by one per cycle; a gap
     /// means lost frames).
@@ -46,7 +46,10 @@ pub struct SensorSample {
     pub rig_flags: u32,
     /// vsj-io state bits when the sample was published: [`SensorSample::HOLD_ACTIVE`],
     /// [`SensorSample::MOTORS_ENABLED`], [`SensorSample::CONTROLLER_LOST`],
-    /// [`SensorSample::TORQUE_CLAMPED`].
+    /// [`SensorSample::TORQUE_CLAMPED`], and the safety bits
+    /// [`SensorSample::SENSOR_INVALID`], [`SensorSample::REENABLING`],
+    /// [`SensorSample::MOTORS_HELD_OFF`], [`SensorSample::STALE`]: see
+    /// [`SensorSample::readings_valid`] and [`SensorSample::controller_drives`].
     pub io_flags: u32,
 }
 
@@ -59,11 +62,44 @@ impl SensorSample {
     pub const CONTROLLER_LOST: u32 = 1 << 2;
     /// `io_flags`: the previous command was clamped to the torque limits.
     pub const TORQUE_CLAMPED: u32 = 1 << 3;
+    /// `io_flags`: the rig flagged this frame's readings as faulty (SENSOR_FAULT): the
+    /// angles, velocities and forces of this sample must not be used. They are published
+    /// as the rig sent them, for the record.
+    pub const SENSOR_INVALID: u32 = 1 << 4;
+    /// `io_flags`: the motors are being re-enabled after an outage (rig restart,
+    /// reconnect, re-arm, a cleared fault): vsj-io applies its hold law and ignores the
+    /// controllers' commands, which re-initialise from the measured state (integrators
+    /// reset, references re-planned from the measured angles) so that they take over
+    /// bumplessly when the flag clears.
+    pub const REENABLING: u32 = 1 << 5;
+    /// `io_flags`: vsj-io does not apply controller commands in this cycle for a safety
+    /// reason (rig disarmed, E-stop latched, sensor fault, end stop, rate mismatch, link
+    /// check, stopping): the motors are off, held or frozen. `IoStatus::safety` says why.
+    pub const MOTORS_HELD_OFF: u32 = 1 << 6;
+    /// `io_flags`: an older frame of a read that held several; published for the record
+    /// but not answered (only the newest frame of a read is). Controllers skip it.
+    pub const STALE: u32 = 1 << 7;
 
     /// Whether all bits of `flag` are set in `io_flags`.
     #[must_use]
     pub fn has_io_flag(&self, flag: u32) -> bool {
         self.io_flags & flag == flag
+    }
+
+    /// Whether the readings (angles, velocities, forces) may be used: the rig did not
+    /// flag them faulty.
+    #[must_use]
+    pub fn readings_valid(&self) -> bool {
+        self.io_flags & Self::SENSOR_INVALID == 0
+    }
+
+    /// Whether vsj-io applies the active controller's answer to this sample: readings
+    /// valid, the frame is answered (not STALE), and no safety reaction or re-enable is
+    /// under way. While this is false a controller keeps itself ready to take over
+    /// bumplessly (integrators reset, state from the measurement).
+    #[must_use]
+    pub fn controller_drives(&self) -> bool {
+        self.io_flags & (Self::SENSOR_INVALID | Self::REENABLING | Self::MOTORS_HELD_OFF | Self::STALE) == 0
     }
 }
 
@@ -173,6 +209,6 @@ mod tests {
         // SAFETY: `type_name` is an unsafe fn of the ZeroCopySend trait only because
         // implementing it wrongly is unsafe; calling it just returns a &'static str.
         let name = unsafe { <SensorSample as ZeroCopySend>::type_name() };
-        assert_eq!(name, "vsj::SensorSampleV1");
+        assert_eq!(name, "vsj::SensorSampleV2");
     }
 }

@@ -103,6 +103,39 @@ pub struct ExternalTorque {
     pub tau_e: f64,
 }
 
+/// A fault the rig simulator injects (fault injection for tests and rehearsals, `vsj
+/// fault`), on [`Topic::SimFault`](crate::Topic::SimFault). Only the rig simulator
+/// listens; a real rig has no such input. The simulator validates every field and acts
+/// once per `id`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("vsj::SimFaultV1")]
+pub struct SimFault {
+    /// Request id, non-zero and new for each request (a repeated id is ignored).
+    pub id: u64,
+    /// [`SimFault::SENSOR`], [`SimFault::ESTOP_PRESS`], [`SimFault::ESTOP_RELEASE`] or
+    /// [`SimFault::RESTART`].
+    pub kind: u32,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved: u32,
+    /// For [`SimFault::SENSOR`]: how long the fault lasts on the rig clock, us (1 us to
+    /// 60 s). Unused otherwise.
+    pub duration_us: u64,
+}
+
+impl SimFault {
+    /// `kind`: the rig flags SENSOR_FAULT and sends a bogus `encoder_a` of 0 counts for
+    /// `duration_us`.
+    pub const SENSOR: u32 = 1;
+    /// `kind`: the E-stop button is pressed (the rig disarms and reports ESTOP).
+    pub const ESTOP_PRESS: u32 = 2;
+    /// `kind`: the E-stop button is released (the rig stays disarmed until re-armed).
+    pub const ESTOP_RELEASE: u32 = 3;
+    /// `kind`: the rig power-cycles (seq and clock restart at 0, firmware at power-up).
+    pub const RESTART: u32 = 4;
+}
+
 // Layout guards: if one of these fails, a field was added, removed or resized.
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
@@ -110,4 +143,5 @@ const _: () = {
     assert!(size_of::<StiffnessEstimate>() == 56);
     assert!(size_of::<SimTruth>() == 120);
     assert!(size_of::<ExternalTorque>() == 16);
+    assert!(size_of::<SimFault>() == 24);
 };

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 /// [`Topic::IoStatus`](crate::Topic::IoStatus). Counters are totals since vsj-io started.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::IoStatusV1")]
+#[type_name("vsj::IoStatusV2")]
 pub struct IoStatus {
     /// `CLOCK_MONOTONIC` when the status was published, ns.
     pub stamp_ns: u64,
@@ -39,9 +39,36 @@ pub struct IoStatus {
     /// Serial link state: a [`PortState`](crate::PortState) code (see
     /// [`IoStatus::port_state()`]).
     pub port_state: u8,
+    /// vsj-io's safety state: a [`SafetyState`](crate::SafetyState) code (see
+    /// [`IoStatus::safety()`]).
+    pub safety: u8,
     /// Zero.
     #[serde(skip)]
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 5],
+    /// Frames missing in the rig's sequence (seq jumped by more than one).
+    pub seq_gaps: u64,
+    /// Sensor frames with RX_ERROR set: the firmware's decoder rejected a command.
+    pub rx_errors: u64,
+    /// Sensor frames with COMMAND_REJECTED set.
+    pub commands_rejected: u64,
+    /// Frames not answered because a newer one had arrived in the same read, or because
+    /// they waited in the port when it was opened.
+    pub stale_frames: u64,
+    /// Commands not sent because their frame had become older than one period.
+    pub late_answers: u64,
+    /// Times the rig restarted under vsj-io (its seq or clock went back).
+    pub rig_restarts: u64,
+    /// `CLOCK_MONOTONIC` when the last sensor frame was read, ns (0: none yet). Live
+    /// values (rate, latencies, flags) are stale once this is old.
+    pub last_frame_ns: u64,
+    /// The rig's status bits of the last frame, as sent (`vsj_wire::StatusFlags`).
+    pub rig_flags: u32,
+    /// Zero.
+    #[serde(skip)]
+    pub reserved2: u32,
+    /// The frame rate the rig file states and the gains were checked at, Hz
+    /// (`io.frame_rate_hz`).
+    pub expected_rate_hz: f64,
 }
 
 impl IoStatus {
@@ -51,6 +78,14 @@ impl IoStatus {
     /// [`UnknownCode`](crate::UnknownCode) if `port_state` holds an unknown value.
     pub fn port_state(&self) -> Result<crate::PortState, crate::UnknownCode> {
         crate::PortState::try_from(self.port_state)
+    }
+
+    /// vsj-io's safety state, typed.
+    ///
+    /// # Errors
+    /// [`UnknownCode`](crate::UnknownCode) if `safety` holds an unknown value.
+    pub fn safety(&self) -> Result<crate::SafetyState, crate::UnknownCode> {
+        crate::SafetyState::try_from(self.safety)
     }
 }
 
@@ -169,7 +204,7 @@ impl Health {
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
     use core::mem::size_of;
-    assert!(size_of::<IoStatus>() == 96);
+    assert!(size_of::<IoStatus>() == 168);
     assert!(size_of::<Health>() == 128);
     assert!(size_of::<WaitReport>() == 64);
 };

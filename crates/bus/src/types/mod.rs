@@ -32,7 +32,7 @@ mod swap;
 
 pub use activate::{ActivateRequest, ActivateResponse};
 pub use cycle::{CycleTiming, MotorReference, SensorSample, TorqueCommand};
-pub use estimate::{ExternalTorque, SimTruth, StiffnessEstimate};
+pub use estimate::{ExternalTorque, SimFault, SimTruth, StiffnessEstimate};
 pub use health::{Health, IoStatus, WaitReport};
 pub use process::{MAX_PROCESSES, PROCESS_NAME_LEN, ProcessEntry, ProcessTable};
 pub use setpoint::{JointSetpoint, SetpointStatus};
