@@ -103,8 +103,16 @@ pub struct Cycle {
     pub sample: SensorSample,
     /// The newest motor reference, if the inverter has published one.
     pub reference: Option<MotorReference>,
-    /// Whether vsj-io obeys this controller in this cycle.
+    /// Whether vsj-io applies this controller's answer in this cycle: it is vsj-io's
+    /// active controller ([`Cycle::selected`]) and vsj-io's safety policy lets the
+    /// controller drive ([`SensorSample::controller_drives`]: readings valid, no
+    /// re-enable, E-stop or fault under way). While this is false, track
+    /// [`Cycle::applied`] (reset integrators) so that the first driving answer continues
+    /// what the rig applies (a bumpless re-enable).
     pub active: bool,
+    /// Whether vsj-io has made this controller its active one (its answers drive the
+    /// motors whenever the safety policy lets a controller drive).
+    pub selected: bool,
     /// The torques the rig applies now (what vsj-io sent last cycle), N m.
     pub applied: (f64, f64),
     /// Time since the previous cycle on the rig clock, s (1 ms for the first).
@@ -166,8 +174,10 @@ impl WaitSource for Samples<'_> {
     type Error = ControllerError;
 
     fn take(&mut self) -> Result<Option<SensorSample>, ControllerError> {
-        // Older queued samples are past their deadline: only the newest is answered.
-        Ok(self.sensors.latest()?)
+        // Older queued samples are past their deadline: only the newest is answered. A
+        // stale one (vsj-io published it but answers a newer frame) is no cycle: the newer
+        // sample follows at once.
+        Ok(self.sensors.latest()?.filter(|s| !s.has_io_flag(SensorSample::STALE)))
     }
 
     fn fds(&mut self) -> &mut [libc::pollfd] {
@@ -462,7 +472,8 @@ impl ControllerNode {
             return Ok(Some(Cycle {
                 sample: s,
                 reference: self.reference,
-                active: s.controller_id == self.id,
+                active: s.controller_id == self.id && s.controller_drives(),
+                selected: s.controller_id == self.id,
                 applied: (s.torque_a, s.torque_b),
                 dt: if dt > 0.0 && dt < 0.1 { dt } else { 1e-3 },
             }));
@@ -510,9 +521,9 @@ impl ControllerNode {
         std::thread::yield_now();
         // On the loop's core while vsj-io obeys us, beside it otherwise: after the
         // answer, so that the move never delays one.
-        self.place_for(cycle.active);
+        self.place_for(cycle.selected);
         self.answered += 1;
-        let state = if cycle.active {
+        let state = if cycle.selected {
             HealthState::Active.code()
         } else {
             HealthState::Standby.code()
@@ -522,14 +533,14 @@ impl ControllerNode {
             self.health.state = state;
             self.publish_health();
         }
-        if cycle.active {
+        if cycle.selected {
             self.wants_activation = false;
             self.has_been_active = true;
         } else if cycle.sample.controller_id == 0 && (self.has_been_active || !self.started_in_standby) {
             // vsj-io obeys nobody (it restarted): ask again, as at start.
             self.wants_activation = true;
         }
-        if !cycle.active && self.wants_activation && self.answered >= 3 {
+        if !cycle.selected && self.wants_activation && self.answered >= 3 {
             // vsj-io accepts once it has seen our commands for the last few cycles.
             let req = ActivateRequest {
                 controller_id: self.id,

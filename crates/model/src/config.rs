@@ -73,8 +73,42 @@ pub struct IoSettings {
     /// How long after a sensor frame arrives vsj-io waits for the active controller's
     /// command before it applies the hold law for that cycle, us.
     pub command_deadline_us: u32,
+    /// The rig's sensor frame rate, Hz (`docs/protocol.md` section 11). vsj-io measures
+    /// the rate on the rig's clock and does not enable the motors while it differs from
+    /// this by more than 2 %; the controllers' gains are checked at this rate.
+    #[serde(default = "default_frame_rate_hz")]
+    pub frame_rate_hz: f64,
+    /// Whether the motors come back by themselves after the rig's watchdog tripped
+    /// (`auto`), or only after the operator's `vsj arm` (`operator`). An E-stop always
+    /// needs the operator.
+    #[serde(default)]
+    pub rearm_after_watchdog: RearmPolicy,
     /// The hold law.
     pub hold: HoldLaw,
+}
+
+fn default_frame_rate_hz() -> f64 {
+    1000.0
+}
+
+/// Who re-arms the motors after a watchdog trip (`io.rearm_after_watchdog`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RearmPolicy {
+    /// vsj-io re-arms the rig as soon as it answers again (the default: a watchdog trip is
+    /// a lost link, not an operator's decision).
+    #[default]
+    Auto,
+    /// The motors stay off until the operator runs `vsj arm`.
+    Operator,
+}
+
+impl IoSettings {
+    /// The rig's frame period, s.
+    #[must_use]
+    pub fn frame_period_s(&self) -> f64 {
+        1.0 / self.frame_rate_hz
+    }
 }
 
 /// vsj-io's hold law: each motor held where it was when the hold engaged, by a
@@ -421,6 +455,9 @@ impl RigParams {
         }
         if self.io.command_deadline_us == 0 {
             c.fail("io.command_deadline_us", "must be > 0");
+        }
+        if !(self.io.frame_rate_hz.is_finite() && (1.0..=100_000.0).contains(&self.io.frame_rate_hz)) {
+            c.fail("io.frame_rate_hz", "must be within 1..=100000 Hz");
         }
         c.non_negative("io.hold.kp", self.io.hold.kp);
         c.non_negative("io.hold.kd", self.io.hold.kd);

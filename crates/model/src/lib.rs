@@ -25,7 +25,7 @@ pub mod dynamics;
 pub mod joint;
 pub mod tsa;
 
-pub use config::{Calibration, ConfigError, HoldLaw, IoSettings, Problem, RigParams, SerialSettings};
+pub use config::{Calibration, ConfigError, HoldLaw, IoSettings, Problem, RearmPolicy, RigParams, SerialSettings};
 pub use dynamics::{EndStops, JointDamping, MotorParams, Plant, PlantInput, PlantState};
 pub use joint::{JointModel, JointState, LinkParams};
 pub use tsa::{StringParams, TsaDerivatives, TsaState};

@@ -84,7 +84,7 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
     let sensors = bus.subscriber::<SensorSample>()?;
     let out = bus.publisher::<StiffnessEstimate>()?;
     let mut health = HealthReporter::new(&bus, "vsj-estimator", HealthState::Running)?;
-    let mut est = Estimators::new(rig, 1e-3);
+    let mut est = Estimators::new(rig, rig.io.frame_period_s());
     // Off the critical path: wake every 10 ms and process the batch, rather than waking
     // with the controller on every sample (the sensor topic buffers ~1 s).
     let period = Duration::from_millis(10);
@@ -94,6 +94,10 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
         }
         let mut n = 0u64;
         sensors.drain(|s| {
+            if !s.readings_valid() {
+                // The rig flagged the readings faulty: no estimate from them.
+                return;
+            }
             let e = est.step(&s);
             if let Err(err) = out.publish(e) {
                 tracing::warn!("estimate publish failed: {err}");

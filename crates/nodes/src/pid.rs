@@ -37,14 +37,16 @@ impl PidConfig {
     }
 
     /// Load a gains file and check it against the rig it is to run: the torque limit
-    /// within the motor's, and the sampled loop stable on this motor inertia at 1 kHz
-    /// with commands as late as vsj-io's deadline lets them be.
+    /// within the motor's, and the sampled loop stable on this motor inertia at the rig's
+    /// frame rate (`io.frame_rate_hz`) with commands as late as vsj-io's deadline lets
+    /// them be (at most 0.9 of a period).
     pub fn load_for(file: &Path, rig: &RigParams) -> Result<PidConfig, ConfigError> {
         let c = PidConfig::load(file)?;
         let mut chk = Checker::default();
-        let latency = (f64::from(rig.io.command_deadline_us) * 1e-6).min(0.9e-3);
+        let period = rig.io.frame_period_s();
+        let latency = (f64::from(rig.io.command_deadline_us) * 1e-6).min(0.9 * period);
         let (j, tmax) = (rig.motor.inertia_kg_m2, rig.motor.torque_max_nm);
-        for (k, why) in c.gains.problems_on(j, tmax, 1e-3, latency) {
+        for (k, why) in c.gains.problems_on(j, tmax, period, latency) {
             chk.fail(&format!("gains.{k}"), why);
         }
         chk.finish(file)?;

@@ -36,13 +36,31 @@ impl Bench {
         rig.advance_to(1000);
         let (_, mut body) = rig.sample();
         body.status = StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED;
-        Bench {
+        let mut b = Bench {
             core: IoCycle::new(&params, Duration::from_micros(700)),
             params,
             body,
             seq: 0,
             t_us: 0,
+        };
+        b.warm_up();
+        b
+    }
+
+    /// Frames until the safety policy lets a controller drive (link checked, rate
+    /// known, re-enable hold done): what every new link goes through.
+    fn warm_up(&mut self) {
+        for _ in 0..200 {
+            let start = self.begin();
+            self.core.end(None).expect("an open cycle");
+            if start.controller_drives {
+                return;
+            }
         }
+        panic!(
+            "the safety policy never let the controller drive: {:?}",
+            self.core.safety_state()
+        );
     }
 
     /// Starts the next cycle with the rig status `status`.
@@ -228,15 +246,32 @@ fn a_disarmed_frame_is_answered_with_a_disable_then_the_rig_is_driven_again() {
     assert_eq!(end.frame.enable, EnableFlags::from_bits(0));
     assert_eq!(end.torques, (0.0, 0.0));
     assert!(!end.missed, "a disarmed cycle is no miss of the controller");
-    // Armed again: the controller's commands drive the motors.
-    let s = b
-        .begin_with(StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED)
-        .sample;
+    // Armed again: first the hold law from the measured state, for 50 ms of rig time
+    // (the controllers re-initialise meanwhile), whatever the controller asks.
+    let armed = StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED;
+    let start = b.begin_with(armed);
+    let s = start.sample;
     assert_eq!((s.torque_a, s.torque_b), (0.0, 0.0), "the disable is what was applied");
-    let c = b.command(CONTROLLER, s.seq, (0.1, 0.2));
-    assert!(b.core.offer(&c));
+    assert!(!start.controller_drives && s.has_io_flag(SensorSample::REENABLING));
+    let c = b.command(CONTROLLER, s.seq, (0.7, 0.7));
     let end = b.core.end(Some(c)).expect("open");
-    assert_eq!((end.frame.enable, end.torques), (EnableFlags::BOTH, (0.1, 0.2)));
+    assert!(end.hold && end.frame.enable == EnableFlags::BOTH && end.torques != (0.7, 0.7));
+    let mut hold_cycles = 1;
+    loop {
+        let start = b.begin_with(armed);
+        if start.controller_drives {
+            let c = b.command(CONTROLLER, start.sample.seq, (0.1, 0.2));
+            assert!(b.core.offer(&c));
+            let end = b.core.end(Some(c)).expect("open");
+            assert_eq!((end.frame.enable, end.torques), (EnableFlags::BOTH, (0.1, 0.2)));
+            break;
+        }
+        let end = b.core.end(None).expect("open");
+        assert!(end.hold && !end.missed, "the re-enable hold is no miss");
+        hold_cycles += 1;
+        assert!(hold_cycles <= 60, "the re-enable lasts 50 ms");
+    }
+    assert_eq!(hold_cycles, 50, "50 ms at 1 kHz");
 }
 
 #[test]
@@ -296,4 +331,67 @@ fn a_new_link_forgets_the_hold() {
     b.core.reset_link();
     assert!(!b.core.hold_active());
     assert!(b.begin().sample.io_flags & SensorSample::HOLD_ACTIVE == 0);
+}
+
+#[test]
+fn an_older_frame_of_a_read_is_published_stale_and_not_answered() {
+    let mut b = Bench::new();
+    b.activate();
+    b.seq += 1;
+    b.t_us += 1000;
+    let s = b
+        .core
+        .skip(&Header::sensor(b.seq, b.t_us), &b.body, (b.t_us + 1000) * 1000);
+    assert!(s.has_io_flag(SensorSample::STALE) && !s.controller_drives());
+    assert_eq!(b.core.safety_counters().stale_frames, 1);
+    // The newest frame of the read is the one answered.
+    let end = b.cycle_answered(CONTROLLER, (0.1, 0.1));
+    assert_eq!(end.torques, (0.1, 0.1));
+}
+
+#[test]
+fn an_enable_is_not_sent_for_a_frame_older_than_one_period() {
+    let mut b = Bench::new();
+    b.activate();
+    let start = b.begin();
+    let c = b.command(CONTROLLER, start.sample.seq, (0.1, 0.1));
+    assert!(b.core.offer(&c));
+    let end = b
+        .core
+        .end_at(Some(c), start.sample.host_rx_ns + 1_500_000)
+        .expect("open");
+    assert!(!end.send, "1.5 ms after its frame: too old to enable on");
+    assert_eq!(b.core.safety_counters().late_answers, 1);
+    let end = b.cycle_answered(CONTROLLER, (0.1, 0.1));
+    assert!(end.send);
+}
+
+#[test]
+fn the_operator_arm_request_answers_whether_anything_was_latched() {
+    let mut b = Bench::new();
+    let arm = vsj_bus::ActivateRequest::OPERATOR_ARM;
+    let a = b.core.activate(arm, 1);
+    assert_eq!(
+        (a.response.accepted, a.response.reason),
+        (1, ActivateResponse::ARM_NOT_REQUIRED)
+    );
+    b.begin_with(StatusFlags::ESTOP | StatusFlags::DISARMED);
+    b.core.end(None);
+    let a = b.core.activate(arm, 1);
+    assert_eq!(
+        (a.response.accepted, a.response.reason),
+        (0, ActivateResponse::ESTOP_ACTIVE)
+    );
+    for _ in 0..100 {
+        let start = b.begin_with(StatusFlags::MOTOR_A_ENABLED);
+        assert!(!start.controller_drives, "released, but latched");
+        let end = b.core.end(None).expect("open");
+        assert_eq!(end.frame.enable, EnableFlags::from_bits(0));
+    }
+    assert_eq!(b.core.safety_state(), vsj_bus::SafetyState::Estop);
+    let a = b.core.activate(arm, 1);
+    assert_eq!((a.response.accepted, a.response.reason), (1, ActivateResponse::ARMED));
+    assert!(a.switched_from.is_none(), "an arm is no controller switch");
+    let end = b.cycle_missed();
+    assert_eq!(end.frame.enable, EnableFlags::BOTH, "the hold law re-enables");
 }

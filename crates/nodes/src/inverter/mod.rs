@@ -153,7 +153,13 @@ pub fn run(instance: &Instance, rig: &RigParams, cfg: &InverterConfig) -> Result
             tracing::warn!("setpoint receive failed: {e}");
         }
         let _ = experiment_refs.drain(|r| seen_refs.push(r));
-        let sample = sensors.latest().ok().flatten();
+        // A reading the rig flagged faulty is no measurement: the inverter plans from
+        // valid ones only (the last reference stands meanwhile).
+        let sample = sensors
+            .latest()
+            .ok()
+            .flatten()
+            .filter(|s| s.readings_valid() && !s.has_io_flag(SensorSample::STALE));
         let out = core.step(CycleInput {
             setpoints: &new_setpoints,
             references: &seen_refs,

@@ -38,8 +38,10 @@ impl Differentiator {
 pub struct SampleConverter {
     cal: Calibration,
     vel: [Differentiator; 3],
-    seq_epoch: u64,
-    last_seq: Option<u32>,
+    /// The last frame's rig seq and the seq published for it.
+    last: Option<(u32, u64)>,
+    /// The next frame starts a new rig epoch (a restart).
+    new_epoch: bool,
 }
 
 impl SampleConverter {
@@ -48,8 +50,8 @@ impl SampleConverter {
         SampleConverter {
             cal,
             vel: [Differentiator::default(); 3],
-            seq_epoch: 0,
-            last_seq: None,
+            last: None,
+            new_epoch: false,
         }
     }
 
@@ -61,15 +63,24 @@ impl SampleConverter {
     }
 
     fn seq64(&mut self, seq: u32) -> u64 {
-        if let Some(last) = self.last_seq
-            && seq < last
-            && last > 0xF000_0000
-            && seq < 0x1000_0000
-        {
-            self.seq_epoch += 1;
-        }
-        self.last_seq = Some(seq);
-        (self.seq_epoch << 32) | u64::from(seq)
+        let s64 = match self.last {
+            None => u64::from(seq),
+            // A restarted rig counts from 0 again: the bus seq goes on from where it was.
+            Some((last, last64)) if self.new_epoch || !vsj_wire::seq_at_or_after(seq, last.wrapping_add(1)) => {
+                last64 + 1
+            }
+            Some((last, last64)) => last64 + u64::from(seq.wrapping_sub(last)),
+        };
+        self.new_epoch = false;
+        self.last = Some((seq, s64));
+        s64
+    }
+
+    /// The rig restarted: its `seq` starts again, the published seq goes on (+1), and the
+    /// velocity history is forgotten.
+    pub fn new_rig_epoch(&mut self) {
+        self.reset();
+        self.new_epoch = self.last.is_some();
     }
 
     /// Convert one frame received at `host_rx_ns`. The applied torques, controller id and

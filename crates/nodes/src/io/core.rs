@@ -7,11 +7,12 @@
 
 use std::time::Duration;
 
-use vsj_bus::{ActivateResponse, SensorSample, TorqueCommand};
+use vsj_bus::{ActivateRequest, ActivateResponse, SafetyState, SensorSample, TorqueCommand};
 use vsj_model::{Calibration, HoldLaw, JointModel, RigParams};
 use vsj_wire::{CommandFrame, EnableFlags, Header, SensorFrame, StatusFlags};
 
 use super::convert::SampleConverter;
+use super::safety::{ArmOutcome, Drive, FrameVerdict, SafetyConfig, SafetyCounters, SafetyEvent, SafetyPolicy};
 
 /// The hold law: each motor held at `target` (rad) by a torque-limited PD plus the load
 /// torque the strings put on it (N m), computed from the measured force.
@@ -99,6 +100,8 @@ struct OpenCycle {
     header: Header,
     sample: SensorSample,
     disarmed: bool,
+    verdict: FrameVerdict,
+    host_rx_ns: u64,
 }
 
 /// What a sensor frame starts.
@@ -110,6 +113,10 @@ pub struct CycleStart {
     /// frame or while stopping). With no active controller yet the commands are only
     /// read, not waited for: they show which controllers stand by.
     pub await_command: bool,
+    /// Whether the active controller's command drives the motors in this cycle (the
+    /// safety policy lets it): only then is it waited for; otherwise commands are only
+    /// read (they show which controllers stand by).
+    pub controller_drives: bool,
     /// Wait for it until then: the frame's arrival plus the command deadline,
     /// `CLOCK_MONOTONIC` ns.
     pub deadline_ns: u64,
@@ -133,6 +140,9 @@ pub struct CycleEnd {
     pub missed: bool,
     /// The hold engaged in this cycle (it was not active before).
     pub hold_engaged: bool,
+    /// Whether to send the frame. An enable answering a frame older than one period on
+    /// the rig's clock is not sent (the rig keeps its last command; a newer frame is due).
+    pub send: bool,
 }
 
 /// An activation request's outcome.
@@ -163,6 +173,7 @@ pub struct IoCycle {
     open: Option<OpenCycle>,
     frames: u64,
     deadline_misses: u64,
+    safety: SafetyPolicy,
 }
 
 impl IoCycle {
@@ -183,12 +194,28 @@ impl IoCycle {
             open: None,
             frames: 0,
             deadline_misses: 0,
+            safety: SafetyPolicy::new(SafetyConfig::from_rig(rig)),
         }
     }
 
-    /// Starts the cycle of sensor frame (`header`, `body`) that arrived at `host_rx_ns`.
-    pub fn begin(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> CycleStart {
+    /// Decides frame (`header`, `body`) by the safety policy and converts it.
+    fn judge_and_convert(
+        &mut self,
+        header: &Header,
+        body: &SensorFrame,
+        host_rx_ns: u64,
+    ) -> (SensorSample, FrameVerdict) {
+        let verdict = self.safety.on_frame(header, body.status, host_rx_ns);
+        if verdict.rig_restarted {
+            self.converter.new_rig_epoch();
+            self.hold.active = false;
+        }
+        if verdict.hold_restart {
+            // The hold law re-enables from the measured state.
+            self.hold.active = false;
+        }
         let mut sample = self.converter.convert(header, body, host_rx_ns);
+        sample.io_flags |= verdict.io_flags;
         if self.hold.active {
             sample.io_flags |= SensorSample::HOLD_ACTIVE;
         }
@@ -198,16 +225,34 @@ impl IoCycle {
         sample.torque_a = self.applied.0;
         sample.torque_b = self.applied.1;
         sample.controller_id = self.arbiter.active;
-        let disarmed = body.status.contains(StatusFlags::DISARMED);
         self.frames += 1;
+        (sample, verdict)
+    }
+
+    /// A frame that is published but not answered: an older frame of those read together
+    /// (only the newest is answered). Its sample is flagged [`SensorSample::STALE`].
+    pub fn skip(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> SensorSample {
+        let (mut sample, _) = self.judge_and_convert(header, body, host_rx_ns);
+        sample.io_flags |= SensorSample::STALE;
+        self.safety.note_stale();
+        sample
+    }
+
+    /// Starts the cycle of sensor frame (`header`, `body`) that arrived at `host_rx_ns`.
+    pub fn begin(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> CycleStart {
+        let (sample, verdict) = self.judge_and_convert(header, body, host_rx_ns);
+        let disarmed = body.status.contains(StatusFlags::DISARMED);
         self.open = Some(OpenCycle {
             header: *header,
             sample,
             disarmed,
+            verdict,
+            host_rx_ns,
         });
         CycleStart {
             sample,
             await_command: !disarmed && self.stopping.is_none(),
+            controller_drives: verdict.drive == Drive::Controller && !disarmed && self.stopping.is_none(),
             deadline_ns: host_rx_ns.saturating_add(self.deadline_ns),
             in_handover: self.arbiter.in_handover(sample.seq),
         }
@@ -228,14 +273,29 @@ impl IoCycle {
 
     /// Ends the open cycle with the active controller's `command`, if one came in time
     /// (`None`: the deadline passed). A command with a torque that is not finite counts
-    /// as none. Returns `None` when no cycle is open.
+    /// as none. Returns `None` when no cycle is open. The frame's age is judged as of its
+    /// arrival: see [`IoCycle::end_at`].
     pub fn end(&mut self, command: Option<TorqueCommand>) -> Option<CycleEnd> {
+        let now = self.open.map_or(0, |o| o.host_rx_ns);
+        self.end_at(command, now)
+    }
+
+    /// [`IoCycle::end`] at `now_ns` (`CLOCK_MONOTONIC`): an enable is sent only if the frame
+    /// it answers is at most one period old then, on the rig's clock.
+    pub fn end_at(&mut self, command: Option<TorqueCommand>, now_ns: u64) -> Option<CycleEnd> {
         let OpenCycle {
             header,
             sample,
             disarmed,
+            verdict,
+            host_rx_ns,
         } = self.open.take()?;
         let stopping = self.stopping.is_some();
+        let drive = if disarmed || stopping {
+            Drive::Off
+        } else {
+            verdict.drive
+        };
         let mut end = CycleEnd {
             header: Header::command(self.cmd_seq.wrapping_add(1), header.time_us),
             frame: CommandFrame::disable(header.seq),
@@ -243,19 +303,37 @@ impl IoCycle {
             hold: false,
             missed: false,
             hold_engaged: false,
+            send: true,
         };
         let usable = command.filter(|c| {
-            c.torque_a.is_finite() && c.torque_b.is_finite() && !disarmed && !stopping && c.seq == sample.seq
+            c.torque_a.is_finite() && c.torque_b.is_finite() && drive == Drive::Controller && c.seq == sample.seq
         });
-        let (ta, tb) = match usable {
-            Some(c) => {
+        let (ta, tb) = match (drive, usable) {
+            (Drive::Freeze(a, b), _) => {
+                self.hold.active = false;
+                (a, b)
+            }
+            (Drive::Off, _) => (0.0, 0.0),
+            (Drive::Hold, _) => {
+                end.hold = true;
+                if !self.hold.active {
+                    self.hold = Hold {
+                        active: true,
+                        target_a: sample.theta_a,
+                        target_b: sample.theta_b,
+                    };
+                    end.hold_engaged = true;
+                }
+                self.hold_torques(&sample)
+            }
+            (Drive::Controller, Some(c)) => {
                 self.hold.active = false;
                 self.arbiter.consecutive_misses = 0;
                 (c.torque_a, c.torque_b)
             }
-            None => {
+            (Drive::Controller, None) => {
                 end.hold = true;
-                if self.arbiter.active != 0 && !disarmed && !stopping {
+                if self.arbiter.active != 0 {
                     end.missed = true;
                     self.deadline_misses += 1;
                     self.arbiter.consecutive_misses += 1;
@@ -273,10 +351,22 @@ impl IoCycle {
         };
         let tmax = self.torque_max;
         let (ta, tb) = (ta.clamp(-tmax, tmax), tb.clamp(-tmax, tmax));
-        if disarmed || stopping {
+        if drive == Drive::Off {
             // Answer a DISARMED frame with a disable: that re-arms the rig (protocol 12).
+            // A disable is always sent, however old its frame: it is always safe.
             self.hold.active = true;
             self.applied = (0.0, 0.0);
+        } else if !self.safety.answer_is_fresh(header.time_us, host_rx_ns, now_ns) {
+            // The frame waited too long: do not enable on it. The rig keeps applying the
+            // last command (or trips its watchdog); a newer frame is due.
+            end.send = false;
+            end.hold = false;
+            end.missed = false;
+            self.safety.note_late_answer();
+            if let Some(left) = self.stopping.as_mut() {
+                *left = left.saturating_sub(1);
+            }
+            return Some(end);
         } else {
             self.applied = (ta, tb);
             end.torques = (ta, tb);
@@ -287,6 +377,7 @@ impl IoCycle {
                 enable: EnableFlags::BOTH,
             };
         }
+        self.safety.note_applied(self.applied);
         self.cmd_seq = self.cmd_seq.wrapping_add(1);
         if let Some(left) = self.stopping.as_mut() {
             *left = left.saturating_sub(1);
@@ -315,7 +406,15 @@ impl IoCycle {
             ..ActivateResponse::default()
         };
         let mut switched_from = None;
-        if controller_id == 0 {
+        if controller_id == ActivateRequest::OPERATOR_ARM {
+            let (accepted, reason) = match self.safety.operator_arm() {
+                ArmOutcome::Armed => (1, ActivateResponse::ARMED),
+                ArmOutcome::NotRequired => (1, ActivateResponse::ARM_NOT_REQUIRED),
+                ArmOutcome::EstopActive => (0, ActivateResponse::ESTOP_ACTIVE),
+            };
+            response.accepted = accepted;
+            response.reason = reason;
+        } else if controller_id == 0 {
             response.reason = ActivateResponse::INVALID_ID;
         } else if controller_id == self.arbiter.active {
             response.accepted = 1;
@@ -340,6 +439,7 @@ impl IoCycle {
         if self.stopping.is_none() {
             self.stopping = Some(frames);
         }
+        self.safety.stop();
     }
 
     /// Whether the stop is under way.
@@ -358,6 +458,27 @@ impl IoCycle {
         self.converter.reset();
         self.hold.active = false;
         self.open = None;
+        self.safety.new_link();
+    }
+
+    /// The safety policy's state at the last frame.
+    pub fn safety_state(&self) -> SafetyState {
+        self.safety.state()
+    }
+
+    /// The safety policy's link counters.
+    pub fn safety_counters(&self) -> SafetyCounters {
+        self.safety.counters()
+    }
+
+    /// The rig's frame rate measured on its own clock, Hz.
+    pub fn measured_rate_hz(&self) -> Option<f64> {
+        self.safety.measured_rate_hz()
+    }
+
+    /// The safety events since the last call (each to be logged once).
+    pub fn drain_safety_events(&mut self) -> impl Iterator<Item = SafetyEvent> + '_ {
+        self.safety.drain_events()
     }
 
     /// The controller obeyed (0: none yet).

@@ -27,6 +27,7 @@ use crate::health::HealthReporter;
 
 mod convert;
 mod core;
+pub mod safety;
 mod sources;
 
 pub use self::convert::SampleConverter;
@@ -150,13 +151,46 @@ struct Bridge {
     port_state: PortState,
     rate: (Instant, u64, f64),
     last_status: Instant,
+    /// When the last sensor frame arrived (`CLOCK_MONOTONIC` ns, 0: none yet).
+    last_frame_ns: u64,
+    /// The last sensor frame's status bits.
+    last_rig_flags: u32,
+    /// `io.frame_rate_hz`.
+    expected_rate_hz: f64,
 }
 
+/// No frame for this long: the link is shown as gone (live values stale).
+const LINK_STALE_NS: u64 = 100_000_000;
+
 impl Bridge {
+    /// The safety state to show: the policy's, or no link when frames stopped coming.
+    fn safety_shown(&self) -> vsj_bus::SafetyState {
+        if self.port_state != PortState::Connected
+            || self.last_frame_ns == 0
+            || monotonic_ns().saturating_sub(self.last_frame_ns) > LINK_STALE_NS
+        {
+            vsj_bus::SafetyState::NoLink
+        } else {
+            self.core.safety_state()
+        }
+    }
+
+    /// Log each safety event once, with its cause.
+    fn log_safety_events(&mut self) {
+        for e in self.core.drain_safety_events() {
+            if e.is_warning() {
+                tracing::warn!("{e}");
+            } else {
+                tracing::info!("{e}");
+            }
+        }
+    }
+
     fn publish_status(&mut self) {
         let recent = self.latencies.recent();
         let (p50, p99) = (recent.quantile_ns(0.5), recent.quantile_ns(0.99));
         let c = self.decoder.counters();
+        let counters = self.core.safety_counters();
         let st = IoStatus {
             stamp_ns: monotonic_ns(),
             frames_ok: c.frames_ok,
@@ -171,6 +205,16 @@ impl Bridge {
             rate_hz: self.rate.2,
             hold_active: u8::from(self.core.hold_active()),
             port_state: self.port_state.code(),
+            safety: self.safety_shown().code(),
+            seq_gaps: counters.seq_gaps,
+            rx_errors: counters.rx_errors,
+            commands_rejected: counters.commands_rejected,
+            stale_frames: counters.stale_frames,
+            late_answers: counters.late_answers,
+            rig_restarts: counters.rig_restarts,
+            last_frame_ns: self.last_frame_ns,
+            rig_flags: self.last_rig_flags,
+            expected_rate_hz: self.expected_rate_hz,
             ..IoStatus::default()
         };
         if let Err(e) = self.status.publish(st) {
@@ -259,6 +303,28 @@ impl Bridge {
         }
     }
 
+    /// Reads the pending commands once, without waiting: they mark their controllers as
+    /// standby (ready to be activated).
+    fn read_commands(&mut self) {
+        let mut source = Commands {
+            torque: &self.torque,
+            waiter: &mut self.waiter,
+            cycle: &mut self.core,
+            own_work_ns: 0,
+        };
+        let _ = source.take();
+    }
+
+    /// Publishes a frame that is not answered (an older one of a read), without waking
+    /// anyone: its sample is flagged stale.
+    fn on_skipped_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) {
+        let sample = self.core.skip(header, body, host_rx_ns);
+        match self.sensors.publish(sample) {
+            Ok(_) => self.notify_pending = true,
+            Err(e) => tracing::warn!("sensor publish failed: {e}"),
+        }
+    }
+
     /// An answer that came only after vsj-io stopped polling for it. Many in a row mean
     /// the controller cannot run while vsj-io polls: say so, once.
     fn note_slow_answer(&mut self) {
@@ -289,6 +355,16 @@ impl Bridge {
             let req = incoming.request();
             let activation = self.core.activate(req.controller_id, current_seq);
             let resp = activation.response;
+            if req.controller_id == vsj_bus::ActivateRequest::OPERATOR_ARM {
+                tracing::info!(
+                    "operator arm request: {}",
+                    match resp.reason {
+                        vsj_bus::ActivateResponse::ARMED => "latch cleared, re-enabling",
+                        vsj_bus::ActivateResponse::ARM_NOT_REQUIRED => "nothing to re-arm",
+                        _ => "refused: the E-stop is still pressed",
+                    }
+                );
+            }
             if let Some(old) = activation.switched_from {
                 tracing::info!(
                     "controller {} active from cycle {} (was {})",
@@ -318,13 +394,17 @@ impl Bridge {
         // that just started), the time it took is added to the deadline.
         let own_work = (published_ns - t_publish).saturating_sub(HOUSEKEEPING_ALLOWANCE_NS);
         self.cycles += 1;
-        let cmd = if start.await_command {
+        let cmd = if start.await_command && start.controller_drives {
             self.await_command(start.in_handover, start.deadline_ns.saturating_add(own_work))
         } else {
+            if start.await_command {
+                // Not driving (safety): read the commands only to see who stands by.
+                self.read_commands();
+            }
             None
         };
         let command_ns = if cmd.is_some() { monotonic_ns() } else { 0 };
-        let Some(end) = self.core.end(cmd) else {
+        let Some(end) = self.core.end_at(cmd, monotonic_ns()) else {
             return 0;
         };
         if end.hold_engaged {
@@ -339,6 +419,9 @@ impl Bridge {
             missed: u8::from(end.missed),
             ..CycleTiming::default()
         };
+        if !end.send {
+            return 0;
+        }
         match vsj_wire::encode_command(&end.header, &end.frame, &mut self.out) {
             Ok(n) => n,
             Err(e) => {
@@ -381,6 +464,7 @@ impl Bridge {
             tracing::debug!("sensor notify failed: {e}");
         }
         self.serve_activations(self.cycle.seq);
+        self.log_safety_events();
         if let Err(e) = self.sensors.update_connections() {
             tracing::debug!("sensor connections: {e}");
         }
@@ -430,6 +514,26 @@ fn open_port(path: &PathBuf, baud: u32) -> std::io::Result<SerialPort> {
     Ok(port)
 }
 
+/// Drops what waited in the port's input (frames sent before vsj-io opened it): the
+/// driver's buffer, then whatever a non-blocking read still finds.
+fn drain_input(port: &SerialPort, path: &std::path::Path) {
+    if let Err(e) = port.discard_input_buffer() {
+        tracing::debug!("cannot discard the input of {}: {e}", path.display());
+    }
+    let mut buf = [0u8; 4096];
+    let mut dropped = 0usize;
+    // Bounded: a rig that streams faster than we read cannot keep us here.
+    for _ in 0..64 {
+        match port.read(&mut buf) {
+            Ok(n) if n > 0 => dropped += n,
+            _ => break,
+        }
+    }
+    if dropped > 0 {
+        tracing::info!("dropped {dropped} bytes that waited in {}", path.display());
+    }
+}
+
 /// How long a frame wait lasts before vsj-io publishes its status and health anyway.
 const IDLE_TICK: Duration = Duration::from_millis(20);
 
@@ -464,7 +568,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         guard: crate::guard::DeadlineGuard::start(),
         last_boost_warning: None,
         activate: bus.activate_server()?,
-        health: HealthReporter::new(&bus, "vsj-io", HealthState::Starting)?,
+        health: HealthReporter::new(&bus, "vsj-io", HealthState::Waiting)?,
         decoder: vsj_wire::Decoder::new(),
         frames: Vec::with_capacity(64),
         out: [0; vsj_wire::MAX_FRAME_LEN],
@@ -474,6 +578,9 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         port_state: PortState::Reconnecting,
         rate: (Instant::now(), 0, 0.0),
         last_status: Instant::now(),
+        last_frame_ns: 0,
+        last_rig_flags: 0,
+        expected_rate_hz: opts.rig.io.frame_rate_hz,
         instance: opts.instance.clone(),
     };
     tracing::info!(
@@ -509,6 +616,8 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
         b.summary.connects += 1;
         b.port_state = PortState::Connected;
         b.reset_link_state();
+        // What waited in the port's input is old: never answer it.
+        drain_input(&port, &path);
         b.health.set_state(HealthState::Running);
         tracing::info!("port {} open", path.display());
         b.publish_status();
@@ -566,14 +675,25 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
             };
             let rx_ns = arrival.at_ns;
             last_frame = Instant::now();
+            b.last_frame_ns = rx_ns;
             let mut write_failed = false;
             let mut newest = None;
-            for f in &frames {
+            // Every frame is published (none is lost to the record); only the newest of a
+            // read is answered: the older ones are stale (docs/protocol.md section 11).
+            let newest_index = frames.iter().rposition(|f| matches!(f, Frame::Sensor { .. }));
+            for (i, f) in frames.iter().enumerate() {
                 if let Frame::Sensor { header, body } = f {
+                    b.last_rig_flags = body.status.bits();
+                    if Some(i) != newest_index {
+                        b.on_skipped_sensor(header, body, rx_ns);
+                        continue;
+                    }
                     newest = Some(*header);
                     let len = b.on_sensor(header, body, rx_ns);
                     b.cycle.encoded_ns = monotonic_ns();
-                    if let Err(e) = port.write_all(b.out.get(..len).unwrap_or(&[])) {
+                    if len > 0
+                        && let Err(e) = port.write_all(b.out.get(..len).unwrap_or(&[]))
+                    {
                         tracing::warn!("write to {} failed: {e}", path.display());
                         write_failed = true;
                         break;
