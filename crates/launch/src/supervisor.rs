@@ -117,6 +117,8 @@ struct Proc {
     last_exit: Option<ExitStatus>,
     health: Option<u8>,
     ever_ready: bool,
+    /// When the launcher last said this process is waiting (for its rig, ...).
+    waiting_said_at: Option<Instant>,
 }
 
 impl Proc {
@@ -158,6 +160,9 @@ pub fn describe_exit(status: ExitStatus) -> String {
         (None, None) => format!("{status}"),
     }
 }
+
+/// How often the launcher repeats that a process is still waiting.
+const WAITING_NOTE_EVERY: Duration = Duration::from_secs(10);
 
 fn is_ready_health(state: u8) -> bool {
     HealthState::try_from(state)
@@ -329,6 +334,7 @@ impl Launcher {
                 last_exit: None,
                 health: None,
                 ever_ready: false,
+                waiting_said_at: None,
                 spec: spec.clone(),
             });
         }
@@ -647,12 +653,27 @@ impl Launcher {
             info!("{} is ready (pid {}, {} ms)", p.spec.name, p.pid(), since.as_millis());
             return Ok(());
         }
+        let waiting = p.health == Some(HealthState::Waiting.code());
         if since < p.spec.ready_timeout() {
+            // A process waiting for something outside the stack (vsj-io for its rig's
+            // port): say so now and then, and go on waiting up to its ready_timeout_ms.
+            if waiting && p.waiting_said_at.is_none_or(|t| now.saturating_duration_since(t) >= WAITING_NOTE_EVERY) {
+                p.waiting_said_at = Some(now);
+                warn!(
+                    "{} is waiting (for its rig's serial port: powered and plugged in?), {} s so far; it may \
+                     wait up to ready_timeout_ms = {} ms; see its log {}",
+                    p.spec.name,
+                    since.as_secs(),
+                    p.spec.ready_timeout_ms,
+                    p.log.display()
+                );
+            }
             return Ok(());
         }
-        let what = match p.spec.ready {
-            Ready::Health => "a health report running, standby or active from its pid",
-            Ready::Started => "started",
+        let what = match (p.spec.ready, waiting) {
+            (Ready::Health, true) => "it was still waiting for its rig's serial port",
+            (Ready::Health, false) => "a health report running, standby or active from its pid",
+            (Ready::Started, _) => "started",
         };
         if self.phase == Phase::Starting && !p.ever_ready {
             p.state = ProcessState::Failed;
