@@ -645,3 +645,88 @@ fn cpu_use_at_1khz() {
         f64::from(ds) / dt
     );
 }
+
+/// Arms the rig by the section-12 handshake; returns the first frame without DISARMED.
+fn arm(host: &mut Host) -> (Header, SensorFrame) {
+    let mut last = host.expect_next();
+    let mut answers = 0;
+    while last.1.status.contains(StatusFlags::DISARMED) {
+        host.send(&last.0, CommandFrame::disable(last.0.seq));
+        answers += 1;
+        assert!(answers < 100, "still DISARMED after {answers} disable answers");
+        last = host.expect_next();
+    }
+    last
+}
+
+/// Enables motor A three times, then sends an enable answering the frame the first one
+/// answered: out of order. Returns its seq and the next 10 frames.
+fn send_out_of_order(host: &mut Host) -> (u32, Vec<SensorFrame>) {
+    let mut last = arm(host);
+    let first = last.0;
+    for _ in 0..3 {
+        host.send(&last.0, enable_a(&last.0, 100));
+        last = host.expect_next();
+    }
+    // Answers `first`, older than the last command's frame: out of order.
+    let late = host.send(&first, enable_a(&first, 300));
+    // Then 10 frames without commands (well within the watchdog), so that
+    // `last_command_seq` shows whether it was applied.
+    let frames = (0..10).map(|_| host.expect_next().1).collect();
+    (late, frames)
+}
+
+#[test]
+fn out_of_order_commands_are_ignored_unless_the_firmware_is_told_to_accept_them() {
+    let _one = one_at_a_time();
+    {
+        let sim = Sim::start("rigsim-ooo", &[]);
+        let mut host = Host::open(&sim.pty);
+        let (late, frames) = send_out_of_order(&mut host);
+        assert!(
+            frames.iter().any(|f| f.status.contains(StatusFlags::COMMAND_REJECTED)),
+            "the out-of-order command is reported as COMMAND_REJECTED"
+        );
+        assert!(frames.iter().all(|f| f.last_command_seq != late), "and never applied");
+        let newest = frames.last().expect("frames");
+        assert!(
+            newest.status.contains(StatusFlags::MOTOR_A_ENABLED),
+            "{:?}",
+            newest.status
+        );
+    }
+    let sim = Sim::start("rigsim-ooo-accept", &["--accept-out-of-order"]);
+    let mut host = Host::open(&sim.pty);
+    let (late, frames) = send_out_of_order(&mut host);
+    assert!(
+        frames.iter().any(|f| f.last_command_seq == late),
+        "--accept-out-of-order applies it"
+    );
+    assert!(frames.iter().all(|f| !f.status.contains(StatusFlags::COMMAND_REJECTED)));
+}
+
+#[test]
+fn without_a_watchdog_the_motors_stay_on_when_the_commands_stop() {
+    let _one = one_at_a_time();
+    let sim = Sim::start("rigsim-nowd", &["--no-watchdog"]);
+    let mut host = Host::open(&sim.pty);
+    let last = arm(&mut host);
+    host.send(&last.0, enable_a(&last.0, 100));
+    let first = host.expect_next();
+    let mut last = first;
+    // 300 ms of silence: six watchdog periods.
+    while last.0.time_us < first.0.time_us + 300_000 || !last.1.status.contains(StatusFlags::MOTOR_A_ENABLED) {
+        last = host.expect_next();
+        assert!(
+            !last.1.status.contains(StatusFlags::DISARMED),
+            "frame {} at {} us: {:?}",
+            last.0.seq,
+            last.0.time_us,
+            last.1.status
+        );
+        assert!(
+            last.0.time_us < first.0.time_us + 2_000_000,
+            "motor A never reported enabled"
+        );
+    }
+}

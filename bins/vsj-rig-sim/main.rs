@@ -33,6 +33,14 @@ struct Cli {
     /// is raised to a multiple of it if needed).
     #[arg(long, value_name = "HZ")]
     frame_rate: Option<u32>,
+    /// No command watchdog (firmware.watchdog_ms = 0): a deliberately non-conforming
+    /// firmware that keeps the motors on without commands, for `vsj rig-check` tests.
+    #[arg(long)]
+    no_watchdog: bool,
+    /// Apply out-of-order commands instead of ignoring them (docs/protocol.md section
+    /// 11): a deliberately non-conforming firmware, for `vsj rig-check` tests.
+    #[arg(long)]
+    accept_out_of_order: bool,
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -57,6 +65,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         t.physics_rate_hz = t.physics_rate_hz.max(10_000).div_ceil(rate) * rate;
         sim.validate(&sim_file).context("--frame-rate")?;
     }
+    if cli.no_watchdog {
+        sim.firmware.watchdog_ms = 0;
+    }
+    sim.firmware.accept_out_of_order |= cli.accept_out_of_order;
     let mut opts = RigSimOptions::new(instance, rig, sim);
     if let Some(link) = cli.link {
         opts.link = link;

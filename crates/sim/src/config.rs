@@ -104,8 +104,30 @@ pub struct EndStopModel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FirmwareModel {
-    /// No valid command for this long disarms the rig, ms.
+    /// No valid command for this long disarms the rig, ms. 0: the watchdog never trips
+    /// (a deliberately non-conforming firmware, for conformance-check tests).
     pub watchdog_ms: u32,
+    /// Apply commands that arrive out of order instead of ignoring them
+    /// (`docs/protocol.md` section 11): a deliberately non-conforming firmware, for
+    /// conformance-check tests. Default false.
+    #[serde(default)]
+    pub accept_out_of_order: bool,
+}
+
+impl FirmwareModel {
+    /// Whether this firmware breaks a rule of `docs/protocol.md` on purpose; the names
+    /// of the rules it breaks.
+    #[must_use]
+    pub fn non_conforming(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.watchdog_ms == 0 {
+            v.push("no command watchdog (section 12)");
+        }
+        if self.accept_out_of_order {
+            v.push("applies out-of-order commands (section 11)");
+        }
+        v
+    }
 }
 
 /// The state at power-up (motors disabled).
@@ -219,9 +241,6 @@ impl SimConfig {
         c.positive("end_stops.angle_deg", self.end_stops.angle_deg);
         c.non_negative("end_stops.stiffness_nm_per_rad", self.end_stops.stiffness_nm_per_rad);
         c.non_negative("end_stops.damping_nms", self.end_stops.damping_nms);
-        if self.firmware.watchdog_ms == 0 {
-            c.fail("firmware.watchdog_ms", "must be > 0");
-        }
         c.non_negative("initial.slack_rad", self.initial.slack_rad);
         for (k, v) in [
             ("initial.theta_a_rad", self.initial.theta_a_rad.unwrap_or(0.0)),

@@ -26,6 +26,6 @@ pub mod rig;
 pub mod sensors;
 
 pub use config::SimConfig;
-pub use firmware::Firmware;
+pub use firmware::{CommandOutcome, CommandReceipt, Firmware, FirmwareOptions};
 pub use rig::{Rig, Truth};
 pub use sensors::{RawReadings, Sensors};

@@ -6,7 +6,7 @@ use vsj_model::{EndStops, Plant, PlantInput, PlantState, RigParams};
 use vsj_wire::{CommandFrame, Header, SensorFrame};
 
 use crate::config::SimConfig;
-use crate::firmware::Firmware;
+use crate::firmware::{CommandReceipt, Firmware, FirmwareOptions};
 use crate::sensors::Sensors;
 
 /// The simulator's ground truth at one instant.
@@ -75,7 +75,11 @@ impl Rig {
                 theta_j: cfg.initial.theta_j_deg.to_radians(),
                 ..PlantState::default()
             },
-            firmware: Firmware::new(u64::from(cfg.firmware.watchdog_ms) * 1000, rig.motor.torque_max_nm),
+            firmware: Firmware::with_options(FirmwareOptions {
+                watchdog_us: u64::from(cfg.firmware.watchdog_ms) * 1000,
+                torque_max_nm: rig.motor.torque_max_nm,
+                accept_out_of_order: cfg.firmware.accept_out_of_order,
+            }),
             sensors: Sensors::new(cfg),
             rng: SmallRng::seed_from_u64(cfg.faults.seed),
             dt_us: (1_000_000 / u64::from(cfg.timing.physics_rate_hz)).max(1),
@@ -134,11 +138,12 @@ impl Rig {
         self.frame_seq = self.frame_seq.wrapping_add(u32::try_from(n % (1 << 32)).unwrap_or(0));
     }
 
-    /// A command frame arrived now (its bytes fully received).
-    pub fn receive_command(&mut self, header: &Header, cmd: &CommandFrame) {
+    /// A command frame arrived now (its bytes fully received); what the firmware did
+    /// with it.
+    pub fn receive_command(&mut self, header: &Header, cmd: &CommandFrame) -> CommandReceipt {
         let k = self.torque_nm_per_count;
         self.firmware
-            .on_command(self.now_us, header.seq, cmd, |c| f64::from(c) * k);
+            .on_command(self.now_us, header.seq, cmd, |c| f64::from(c) * k)
     }
 
     /// The firmware's decoder rejected a frame.

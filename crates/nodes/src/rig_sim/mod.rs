@@ -47,7 +47,7 @@ use serial2::SerialPort;
 use tracing::{debug, error, info, warn};
 use vsj_bus::{Bus, ExternalTorque, Instance, OpenError, Pacer, PortError, SimTruth, WaitPolicy, monotonic_ns};
 use vsj_model::RigParams;
-use vsj_sim::{Rig, SimConfig, Truth};
+use vsj_sim::{CommandOutcome, Rig, SimConfig, Truth};
 use vsj_wire::{COMMAND_FRAME_LEN, CommandFrame, DecodeError, Decoder, Frame, Header, SENSOR_FRAME_LEN};
 
 use crate::health::HealthReporter;
@@ -132,8 +132,17 @@ pub struct RigSimSummary {
     pub late_frames: u64,
     /// Sensor frames corrupted on purpose (fault injection).
     pub corrupted_frames: u64,
-    /// Valid command frames handed to the firmware (it refuses enables while disarmed).
+    /// Valid command frames handed to the firmware (it refuses enables while disarmed
+    /// and ignores out-of-order commands: the next two counts).
     pub commands_applied: u64,
+    /// Enable commands the firmware refused because the rig was disarmed.
+    pub commands_refused: u64,
+    /// Commands the firmware ignored: they answered a frame older than the last applied
+    /// command's, or one it had not sent (`docs/protocol.md` section 11).
+    pub commands_out_of_order: u64,
+    /// Enable commands that answered a frame 2 or more frames behind the newest frame
+    /// sent when they arrived (whatever the firmware did with them).
+    pub stale_enables: u64,
     /// Received runs the firmware's decoder rejected (COBS, CRC, version, type, length).
     pub rx_errors: u64,
     /// Sensor frames received (an echo of our own output); ignored.
@@ -149,7 +158,8 @@ impl fmt::Display for RigSimSummary {
         write!(
             f,
             "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} late, {} overruns, \
-             {} corrupted; {} commands applied, {} rx errors, {} echoes ignored; {} host connects",
+             {} corrupted; {} commands received ({} refused, {} out of order), stale_enables {}, \
+             {} rx errors, {} echoes ignored; {} host connects",
             self.rig_time_us as f64 * 1e-6,
             self.frames_sampled,
             self.frames_sent,
@@ -159,6 +169,9 @@ impl fmt::Display for RigSimSummary {
             self.overruns,
             self.corrupted_frames,
             self.commands_applied,
+            self.commands_refused,
+            self.commands_out_of_order,
+            self.stale_enables,
             self.rx_errors,
             self.echoes_ignored,
             self.host_connects,
@@ -319,6 +332,9 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         wait.mode,
     );
 
+    for rule in sim.firmware.non_conforming() {
+        warn!("deliberately non-conforming firmware: {rule}");
+    }
     let rig = Rig::new(&rig_params, &sim);
     let clock = RigClock::start();
     let stop = Arc::new(AtomicBool::new(false));

@@ -190,8 +190,22 @@ impl SimLoop {
             }
             self.pending.pop_front();
             self.rig.advance_to(due);
-            self.rig.receive_command(&header, &body);
+            let receipt = self.rig.receive_command(&header, &body);
             self.summary.commands_applied += 1;
+            match receipt.outcome {
+                CommandOutcome::Applied | CommandOutcome::Rearmed => {}
+                CommandOutcome::Refused => self.summary.commands_refused += 1,
+                CommandOutcome::OutOfOrder => {
+                    self.summary.commands_out_of_order += 1;
+                    debug!(
+                        "ignored command {} answering frame {} (out of order or not sent)",
+                        header.seq, body.answers_seq
+                    );
+                }
+            }
+            if receipt.is_stale_enable() {
+                self.summary.stale_enables += 1;
+            }
         }
     }
 
