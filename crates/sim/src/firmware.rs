@@ -8,6 +8,12 @@
 //! moves it forward to 2^30 frames behind the newest (a frame that old is stale anyway,
 //! about 12 days at 1 kHz): the tests then hold however long the rig runs.
 //!
+//! **Emergency stop.** Pressing it disarms the rig (motors off) and sets ESTOP in every
+//! frame while it stays pressed; re-arming is refused meanwhile. Releasing it clears
+//! ESTOP and leaves the rig DISARMED: it re-arms by the normal section-12 handshake, with
+//! a disable answering a frame sent after the release (the firmware itself allows it;
+//! a host must wait for its operator).
+//!
 //! Two options make a deliberately **non-conforming** firmware, for conformance-check
 //! tests (`vsj rig-check` must see them fail): a watchdog of 0 that never trips, and
 //! [`FirmwareOptions::accept_out_of_order`].
@@ -85,6 +91,8 @@ pub struct Firmware {
     /// or a later frame).
     disarm_seq: Option<u32>,
     watchdog_tripped: bool,
+    /// The emergency stop is pressed.
+    estop: bool,
     enabled_a: bool,
     enabled_b: bool,
     /// Applied motor torques, N m.
@@ -120,6 +128,7 @@ impl Firmware {
             armed: false,
             disarm_seq: None,
             watchdog_tripped: false,
+            estop: false,
             enabled_a: false,
             enabled_b: false,
             torque_a: 0.0,
@@ -161,6 +170,30 @@ impl Firmware {
     /// Whether the watchdog has tripped since the last re-arm.
     pub fn watchdog_tripped(&self) -> bool {
         self.watchdog_tripped
+    }
+
+    /// Whether the emergency stop is pressed.
+    pub fn estop(&self) -> bool {
+        self.estop
+    }
+
+    /// The emergency stop is pressed: the rig disarms (motors off) and reports ESTOP and
+    /// DISARMED until it is released and re-armed. Pressing it again changes nothing.
+    pub fn press_estop(&mut self) {
+        if !self.estop {
+            self.estop = true;
+            self.disarm();
+        }
+    }
+
+    /// The emergency stop is released: ESTOP clears, the rig stays disarmed. A re-arm
+    /// must answer a frame sent after the release (one that showed DISARMED without
+    /// ESTOP). Releasing a button not pressed changes nothing.
+    pub fn release_estop(&mut self) {
+        if self.estop {
+            self.estop = false;
+            self.disarm();
+        }
     }
 
     /// Seq of the first frame that reported DISARMED, while disarmed (`None` while armed,
@@ -287,7 +320,7 @@ impl Firmware {
     /// disarmed, `status_for_frame` keeps `newest - disarm_seq` below 2^31.
     fn rearm_allowed(&self, answers_seq: u32) -> bool {
         match (self.disarm_seq, self.newest_seq) {
-            (Some(d), Some(newest)) => seq_in_window(answers_seq, d, newest),
+            (Some(d), Some(newest)) => !self.estop && seq_in_window(answers_seq, d, newest),
             _ => false,
         }
     }
@@ -315,6 +348,7 @@ impl Firmware {
         s.set(StatusFlags::TORQUE_CLAMPED_B, self.clamped_b);
         s.set(StatusFlags::COMMAND_REJECTED, self.rejected);
         s.set(StatusFlags::RX_ERROR, self.rx_error);
+        s.set(StatusFlags::ESTOP, self.estop);
         if !self.armed {
             s.insert(StatusFlags::DISARMED);
             if self.disarm_seq.is_none() {
@@ -557,6 +591,57 @@ mod tests {
         assert_eq!(r.outcome, CommandOutcome::OutOfOrder);
         // A stale disable is not a stale enable.
         assert!(!fw.on_command(0, 4, &CommandFrame::disable(1), TORQUE).is_stale_enable());
+    }
+
+    #[test]
+    fn the_estop_disarms_refuses_rearm_while_pressed_and_leaves_the_rig_disarmed() {
+        let mut fw = armed(CONFORMING);
+        fw.on_command(1_000, 2, &enable(1, 1000), TORQUE);
+        assert_eq!(fw.enabled(), (true, true));
+        fw.press_estop();
+        assert!(fw.estop() && !fw.armed());
+        assert_eq!(fw.applied_torques(), (0.0, 0.0));
+        assert_eq!(fw.enabled(), (false, false));
+        for k in 2..=5 {
+            let s = fw.status_for_frame(k);
+            assert!(s.contains(StatusFlags::ESTOP | StatusFlags::DISARMED), "{s:?}");
+            assert!(!s.contains(StatusFlags::WATCHDOG_TRIPPED), "{s:?}");
+            // The handshake is refused while it is pressed ...
+            assert_eq!(
+                fw.on_command(2_000, 10 + k, &CommandFrame::disable(k), TORQUE).outcome,
+                CommandOutcome::Applied
+            );
+            assert!(!fw.armed());
+            // ... and so is every enable.
+            assert_eq!(
+                fw.on_command(2_100, 20 + k, &enable(k, 1000), TORQUE).outcome,
+                CommandOutcome::Refused
+            );
+        }
+        fw.press_estop();
+        fw.release_estop();
+        assert!(!fw.estop() && !fw.armed(), "released: still disarmed");
+        let s = fw.status_for_frame(6);
+        assert!(
+            s.contains(StatusFlags::DISARMED) && !s.contains(StatusFlags::ESTOP),
+            "{s:?}"
+        );
+        assert_eq!(fw.applied_torques(), (0.0, 0.0));
+        // Enables alone do not switch the motors on; a disable answering a frame sent
+        // while it was pressed does not re-arm; one answering a frame after does.
+        assert_eq!(
+            fw.on_command(3_000, 30, &enable(6, 1000), TORQUE).outcome,
+            CommandOutcome::Refused
+        );
+        assert!(!rearms(&fw, 5));
+        assert_eq!(
+            fw.on_command(3_100, 31, &CommandFrame::disable(6), TORQUE).outcome,
+            CommandOutcome::Rearmed
+        );
+        fw.status_for_frame(7);
+        fw.on_command(3_200, 32, &enable(7, 1000), TORQUE);
+        assert_eq!(fw.applied_torques(), (0.1, -0.1));
+        assert!(!fw.status_for_frame(8).contains(StatusFlags::ESTOP));
     }
 
     /// Whether a disable answering `answers` (sent on a clone) re-arms `fw`.

@@ -1,6 +1,7 @@
 //! The rig simulator core: the plant of eqs. (11)-(13) integrated with RK4, the sensors
 //! (quantisation, noise, offsets, saturation), and the firmware's state machine
-//! (`docs/protocol.md` section 12). It is steppable without real time: the
+//! (`docs/protocol.md` sections 11 and 12), and the faults a test can inject (a failed
+//! sensor, the E-stop, a restart). It is steppable without real time: the
 //! `vsj-rig-sim` binary paces it against the wall clock and speaks the serial protocol
 //! on a pty; tests step it directly.
 //!
@@ -21,11 +22,13 @@
 #![forbid(unsafe_code)]
 
 pub mod config;
+pub mod fault;
 pub mod firmware;
 pub mod rig;
 pub mod sensors;
 
 pub use config::SimConfig;
+pub use fault::{Fault, FaultError, FaultWindow};
 pub use firmware::{CommandOutcome, CommandReceipt, Firmware, FirmwareOptions};
 pub use rig::{Rig, Truth};
 pub use sensors::{RawReadings, Sensors};
