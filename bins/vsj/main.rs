@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod args;
+mod arm;
 mod echo;
 mod identify;
 mod model_cmd;
@@ -61,6 +62,10 @@ enum Command {
     /// `vsj swap pid --gains my-gains.toml` restarts the stock PID with new gains;
     /// `vsj swap pid -- ./my-controller --my-arg` swaps in your own controller.
     Swap(swap::SwapArgs),
+    /// Arm the motors after an E-stop (or a watchdog trip left to the operator): vsj-io
+    /// keeps them off until this deliberate action, even once the button is released.
+    /// Refused (non-zero exit) while the E-stop is still pressed.
+    Arm(arm::ArmArgs),
     /// The terminal dashboard of a running stack (read-only unless --control).
     Dash {
         /// Let keys change the setpoint and start a controller swap.
@@ -121,6 +126,7 @@ fn main() -> ExitCode {
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
         Command::Swap(a) => instance(&cli.instance).and_then(|i| swap::swap(&i, &a, out)),
+        Command::Arm(a) => instance(&cli.instance).and_then(|i| arm::arm(&i, &a, out)),
         Command::Dash { control, ascii, window } => instance(&cli.instance).and_then(|instance| {
             let opts = vsj_dash::Options {
                 instance,

@@ -10,6 +10,9 @@
 //!   second, only when something changed), wait for a key until the next tick.
 //! - [`status`]: [`status::snapshot`] of a running stack for `vsj status`, a
 //!   [`status::StatusSnapshot`] that serializes to its JSON and renders its text.
+//! - [`safety`]: what both tell of vsj-io's safety state and the rig link: stale or
+//!   current, status bits by name, the rate check, what each state means.
+//! - [`arm`]: the operator's arm ([`arm::arm`]), for `vsj arm` and the dashboard's `a`.
 //!
 //! # Example: render a synthetic state without a bus or a terminal
 //!
@@ -33,7 +36,9 @@
 #![warn(missing_docs)]
 
 pub mod app;
+pub mod arm;
 pub mod feed;
+pub mod safety;
 pub mod status;
 pub mod ui;
 
@@ -114,8 +119,11 @@ pub fn action_for(key: &KeyEvent) -> Option<Action> {
         KeyCode::Up => Action::Stiffness(1),
         KeyCode::Down => Action::Stiffness(-1),
         KeyCode::Enter => Action::Send,
-        KeyCode::Char('a' | 'A') => Action::ToggleAuto,
+        KeyCode::Char('t' | 'T') => Action::ToggleAuto,
         KeyCode::Char('s' | 'S') => Action::Swap,
+        KeyCode::Char('a' | 'A') => Action::Arm,
+        KeyCode::Char('y' | 'Y') => Action::Yes,
+        KeyCode::Char('n' | 'N') => Action::No,
         _ => return None,
     })
 }
@@ -158,6 +166,7 @@ fn run_loop(
     instance: &Instance,
 ) -> Result<(), DashError> {
     let mut swap: Option<mpsc::Receiver<Result<String, String>>> = None;
+    let mut arming: Option<mpsc::Receiver<Result<arm::ArmOutcome, String>>> = None;
     let mut next = Instant::now();
     while app.state == RunState::Running {
         if feed.shutdown_requested() {
@@ -170,6 +179,12 @@ fn run_loop(
             app.swap_finished(result);
             swap = None;
         }
+        if let Some(rx) = &arming
+            && let Ok(result) = rx.try_recv()
+        {
+            app.arm_finished(result);
+            arming = None;
+        }
         for cmd in app.take_commands() {
             match cmd {
                 Command::SendSetpoint(sp) => {
@@ -177,6 +192,7 @@ fn run_loop(
                     app.setpoint_sent(&sp, r);
                 }
                 Command::Swap => swap = Some(start_swap(instance)),
+                Command::Arm => arming = Some(start_arm(instance)),
             }
         }
         if app.dirty {
@@ -234,6 +250,18 @@ fn start_swap(instance: &Instance) -> mpsc::Receiver<Result<String, String>> {
     rx
 }
 
+/// Sends the operator arm ([`arm::arm`]) in a thread with its own bus node; the result
+/// is vsj-io's outcome, or why there was none.
+fn start_arm(instance: &Instance) -> mpsc::Receiver<Result<arm::ArmOutcome, String>> {
+    let (tx, rx) = mpsc::channel();
+    let instance = instance.clone();
+    std::thread::spawn(move || {
+        let result = arm::arm(&instance, arm::ARM_TIMEOUT).map_err(|e| e.to_string());
+        let _ = tx.send(result);
+    });
+    rx
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -270,6 +298,10 @@ mod tests {
         assert_eq!(action_for(&k(KeyCode::Enter)), Some(Action::Send));
         assert_eq!(action_for(&k(KeyCode::Char('s'))), Some(Action::Swap));
         assert_eq!(action_for(&k(KeyCode::Char('p'))), Some(Action::TogglePause));
+        assert_eq!(action_for(&k(KeyCode::Char('t'))), Some(Action::ToggleAuto));
+        assert_eq!(action_for(&k(KeyCode::Char('a'))), Some(Action::Arm));
+        assert_eq!(action_for(&k(KeyCode::Char('y'))), Some(Action::Yes));
+        assert_eq!(action_for(&k(KeyCode::Char('n'))), Some(Action::No));
         let mut release = k(KeyCode::Char('q'));
         release.kind = KeyEventKind::Release;
         assert_eq!(action_for(&release), None);

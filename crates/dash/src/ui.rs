@@ -1,9 +1,13 @@
 //! Drawing: `impl Widget for &App`, one `render_*` function per panel.
 //!
-//! Laid out for 80x24 first: a header line, the joint chart beside the stiffness
+//! Laid out for 80x24 first: a header line, the safety banner when vsj-io's safety
+//! state is not `normal` (or the arm question), the joint chart beside the stiffness
 //! numbers, motors beside loop and link health, processes beside the event log, and
-//! the key help at the bottom. From 100x30 on, the processes table gains columns and a
-//! stiffness chart joins the joint chart. Below 64x18 a compact text view remains.
+//! the key help at the bottom. From 100x30 on, the processes table gains columns, the
+//! motors and loop panels show the status bits by name, the safety state and the link
+//! counters, and (from 120 columns) a stiffness chart joins the joint chart. Below
+//! 64x18 a compact text view remains. Once no frame arrived for 100 ms, the rate,
+//! latencies and motor readings are marked stale.
 //! In ASCII mode every cell is plain ASCII: borders are `+-|`, the charts use
 //! [`Marker::Dot`], and whatever a widget still draws outside ASCII (axis lines) is
 //! replaced after rendering.
@@ -16,8 +20,9 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Cell, Chart, Clear, Dataset, GraphType, Paragraph, Row, Table, Widget, Wrap};
 use vsj_bus::PortState;
 
-use crate::app::{App, Link, SendState, Severity, TAUT_FORCE_N, clock_utc, short_id, tidy};
-use vsj_bus::StiffnessEstimate;
+use crate::app::{App, Banner, Link, SendState, Severity, TAUT_FORCE_N, clock_utc, short_id, tidy};
+use crate::safety;
+use vsj_bus::{SafetyState, StiffnessEstimate};
 
 const HEADER_STYLE: Style = Style::new().fg(Color::Black).bg(Color::Cyan);
 const HEADER_NAME_STYLE: Style = Style::new()
@@ -42,6 +47,14 @@ const KEY_STYLE: Style = Style::new().add_modifier(Modifier::BOLD);
 const HELP_STYLE: Style = Style::new().fg(Color::DarkGray);
 const BORDER_STYLE: Style = Style::new().fg(Color::DarkGray);
 const STALE_BORDER_STYLE: Style = Style::new().fg(Color::Red);
+const BANNER_ERROR_STYLE: Style = Style::new()
+    .fg(Color::White)
+    .bg(Color::Red)
+    .add_modifier(Modifier::BOLD);
+const BANNER_WARN_STYLE: Style = Style::new()
+    .fg(Color::Black)
+    .bg(Color::Yellow)
+    .add_modifier(Modifier::BOLD);
 const THETA_COLOR: Color = Color::Cyan;
 const SETPOINT_COLOR: Color = Color::Yellow;
 const K_COMMANDED_COLOR: Color = Color::Yellow;
@@ -89,12 +102,16 @@ impl Widget for &App {
 fn render_full(app: &App, area: Rect, buf: &mut Buffer) {
     let wide = area.width >= WIDE_MIN.0 && area.height >= WIDE_MIN.1;
     let stiffness_chart = area.width >= STIFFNESS_CHART_MIN.0 && area.height >= STIFFNESS_CHART_MIN.1;
-    let side = if area.width >= WIDE_MIN.0 { 38 } else { 34 };
+    let side = if area.width >= WIDE_MIN.0 { 42 } else { 34 };
     let control_h = u16::from(app.control.is_some());
-    let [header, top, mid, bottom, control, help] = Layout::vertical([
+    let banner = app.banner();
+    let banner_h = u16::from(banner.is_some());
+    let mid_h = if wide { 8 } else { 6 };
+    let [header, banner_area, top, mid, bottom, control, help] = Layout::vertical([
         Constraint::Length(1),
+        Constraint::Length(banner_h),
         Constraint::Fill(1),
-        Constraint::Length(6),
+        Constraint::Length(mid_h),
         Constraint::Fill(1),
         Constraint::Length(control_h),
         Constraint::Length(1),
@@ -107,6 +124,9 @@ fn render_full(app: &App, area: Rect, buf: &mut Buffer) {
         Layout::horizontal([Constraint::Length(processes_w), Constraint::Fill(1)]).areas(bottom);
 
     render_header(app, header, buf);
+    if let Some(b) = &banner {
+        render_banner_line(b, banner_area, buf);
+    }
     if stiffness_chart {
         let [joint, stiffness] = Layout::horizontal([Constraint::Fill(3), Constraint::Fill(2)]).areas(top_left);
         render_joint(app, joint, buf);
@@ -173,6 +193,12 @@ pub fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
         Some(true) => spans.push(Span::styled("  HOLD ", STALE_STYLE)),
         Some(false) => spans.push(Span::styled("  hold off", HEADER_STYLE)),
         None => {}
+    }
+    if let Some(s) = app.safety_state()
+        && s != SafetyState::Normal
+    {
+        spans.push(Span::raw(" "));
+        spans.push(Span::styled(format!(" {} ", s.name().to_uppercase()), STALE_STYLE));
     }
     if app.paused() {
         spans.push(Span::styled("  PAUSED", HEADER_NAME_STYLE));
@@ -417,7 +443,7 @@ pub fn render_motors(app: &App, area: Rect, buf: &mut Buffer) {
     if area.is_empty() {
         return;
     }
-    let wide = area.width >= 60;
+    let wide = area.width >= 56;
     let s = app.sensor;
     let r = app.reference;
     let row =
@@ -467,11 +493,34 @@ pub fn render_motors(app: &App, area: Rect, buf: &mut Buffer) {
         ),
     ];
     let header = Row::new(header.into_iter().map(|h| Cell::from(h).style(LABEL_STYLE)));
+    let fresh = app.freshness();
+    let title = match fresh.label() {
+        Some(stale) if s.is_some() => Line::from(vec![
+            Span::styled(" Motors ", TITLE_STYLE),
+            Span::styled(format!(" {} ", stale.to_uppercase()), BAD_STYLE),
+        ]),
+        _ => Line::from(" Motors  rad, rad/s, N m, N "),
+    };
     let table = Table::new(rows, widths)
         .header(header)
         .column_spacing(1)
-        .block(block(app, " Motors  rad, rad/s, N m, N "));
+        .block(block(app, title));
     Widget::render(&table, area, buf);
+    // The status bits by name, when there is room (the wide layout).
+    let inner = block(app, "").inner(area);
+    if inner.height >= 6
+        && let Some(s) = s
+    {
+        let valid = if s.readings_valid() {
+            Span::styled("", VALUE_STYLE)
+        } else {
+            Span::styled("  READINGS INVALID", BAD_STYLE)
+        };
+        let rig = Line::from(vec![label("  rig "), value(safety::rig_flag_names(s.rig_flags)), valid]);
+        rig.render(Rect::new(inner.x, inner.y + 4, inner.width, 1), buf);
+        let io = Line::from(vec![label("  io  "), value(safety::io_flag_names(s.io_flags))]);
+        io.render(Rect::new(inner.x, inner.y + 5, inner.width, 1), buf);
+    }
     // The tracking error, under the table, over the full width.
     if let (Some(s), Some(r)) = (s, r) {
         let inner = block(app, "").inner(area);
@@ -494,6 +543,7 @@ pub fn render_loop(app: &App, area: Rect, buf: &mut Buffer) {
     if area.is_empty() {
         return;
     }
+    let fresh = app.freshness();
     let lines = match app.io {
         None => vec![Line::from(label("no io status yet"))],
         Some(io) => {
@@ -514,19 +564,45 @@ pub fn render_loop(app: &App, area: Rect, buf: &mut Buffer) {
             };
             let bad = |n: u64| if n > 0 { WARN_STYLE } else { VALUE_STYLE };
             let long = area.width >= 38;
-            vec![
-                Line::from(vec![
+            let rate = match (fresh.label(), safety::rate_off(io.rate_hz, io.expected_rate_hz)) {
+                (Some(stale), _) => Line::from(vec![label("rate "), Span::styled(stale, BAD_STYLE)]),
+                (None, Some(_)) => Line::from(vec![
+                    label("rate "),
+                    Span::styled(format!("{:.1}!={:.0} Hz", io.rate_hz, io.expected_rate_hz), BAD_STYLE),
+                    label("  misses "),
+                    Span::styled(io.deadline_misses.to_string(), misses_style),
+                ]),
+                (None, None) => Line::from(vec![
                     label("rate "),
                     value(format!("{:.1} Hz", io.rate_hz)),
                     label("  misses "),
                     Span::styled(io.deadline_misses.to_string(), misses_style),
                 ]),
+            };
+            let latency = if fresh.is_stale() {
+                Line::from(vec![label("p50 -  p99 -  "), Span::styled("(stale)", WARN_STYLE)])
+            } else {
                 Line::from(vec![
                     label("p50 "),
                     value(micros(io.latency_p50_ns)),
                     label("  p99 "),
                     value(micros(io.latency_p99_ns)),
-                ]),
+                ])
+            };
+            let state = io.safety().ok();
+            let state_style = match state {
+                Some(SafetyState::Normal) => OK_STYLE,
+                Some(s) if safety::motors_off(s) => BAD_STYLE,
+                _ => WARN_STYLE,
+            };
+            let expected = if io.expected_rate_hz > 0.0 {
+                format!("{:.0} Hz", io.expected_rate_hz)
+            } else {
+                "-".to_owned()
+            };
+            let mut lines = vec![
+                rate,
+                latency,
                 Line::from(vec![
                     label("hold "),
                     hold,
@@ -543,7 +619,30 @@ pub fn render_loop(app: &App, area: Rect, buf: &mut Buffer) {
                     label(if long { " dec " } else { " de " }),
                     Span::styled(io.decode_errors.to_string(), bad(io.decode_errors)),
                 ]),
-            ]
+            ];
+            if block(app, "").inner(area).height >= 6 {
+                lines.push(Line::from(vec![
+                    label("safety "),
+                    Span::styled(SafetyState::name_of(io.safety), state_style),
+                    label("  expect "),
+                    value(expected),
+                ]));
+                lines.push(Line::from(vec![
+                    label("gaps "),
+                    Span::styled(io.seq_gaps.to_string(), bad(io.seq_gaps)),
+                    label(" rx "),
+                    Span::styled(io.rx_errors.to_string(), bad(io.rx_errors)),
+                    label(" rej "),
+                    Span::styled(io.commands_rejected.to_string(), bad(io.commands_rejected)),
+                    label(" stale "),
+                    Span::styled(io.stale_frames.to_string(), bad(io.stale_frames)),
+                    label(" late "),
+                    Span::styled(io.late_answers.to_string(), bad(io.late_answers)),
+                    label(" rst "),
+                    Span::styled(io.rig_restarts.to_string(), bad(io.rig_restarts)),
+                ]));
+            }
+            lines
         }
     };
     Paragraph::new(lines)
@@ -704,7 +803,7 @@ pub fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
         } else {
             keys.extend([("←→", "angle ±5°"), ("↑↓", "stiffness ±0.5")]);
         }
-        keys.extend([("Enter", "send"), ("a", "auto"), ("s", "swap")]);
+        keys.extend([("Enter", "send"), ("s", "swap"), ("a", "arm"), ("t", "auto")]);
     }
     let mut spans = vec![Span::raw(" ")];
     for (i, (k, what)) in keys.into_iter().enumerate() {
@@ -715,6 +814,26 @@ pub fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
         spans.push(Span::styled(format!(" {what}"), HELP_STYLE));
     }
     Line::from(spans).render(area, buf);
+}
+
+/// The safety banner or the arm question, over the full width of `area` (one line).
+pub fn render_banner(app: &App, area: Rect, buf: &mut Buffer) {
+    if let Some(b) = app.banner() {
+        render_banner_line(&b, area, buf);
+    }
+}
+
+fn render_banner_line(b: &Banner, area: Rect, buf: &mut Buffer) {
+    if area.is_empty() {
+        return;
+    }
+    let style = if b.question || b.severity != Severity::Error {
+        BANNER_WARN_STYLE
+    } else {
+        BANNER_ERROR_STYLE
+    };
+    buf.set_style(area, style);
+    Line::from(Span::styled(format!(" {} ", b.text), style)).render(area, buf);
 }
 
 /// The "stack not running" notice, over `area`.
@@ -788,10 +907,17 @@ pub fn render_compact(app: &App, area: Rect, buf: &mut Buffer) {
             |v| format!("{v:.2}")
         )
     )));
+    if let Some(b) = app.banner() {
+        let style = if b.question { WARN_STYLE } else { BAD_STYLE };
+        lines.push(Line::from(Span::styled(b.text, style)));
+    }
     if let Some(io) = app.io {
+        let rate = app
+            .freshness()
+            .label()
+            .unwrap_or_else(|| format!("{:.0} Hz", io.rate_hz));
         lines.push(Line::from(format!(
-            "{:.0} Hz hold {} miss {}",
-            io.rate_hz,
+            "{rate} hold {} miss {}",
             if io.hold_active != 0 { "ON" } else { "off" },
             io.deadline_misses
         )));

@@ -1,6 +1,7 @@
 //! The dashboard rendered into ratatui's `TestBackend` from synthetic samples: what
-//! the screen holds at 100x30 and 80x24, in ASCII mode, when the stack is gone, and
-//! that every panel survives a zero-size and a tiny area.
+//! the screen holds at 100x30 and 80x24, in ASCII mode, when the stack is gone, when
+//! the link is stale, in each safety state that needs the operator, with the arm
+//! question, and that every panel survives a zero-size and a tiny area.
 
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
@@ -11,11 +12,13 @@ use vsj_bus::PortState;
 use vsj_bus::ProcessRole;
 use vsj_bus::ProcessState;
 use vsj_bus::{
-    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SensorSample, SetpointReason,
-    SetpointStatus, SimTruth, StiffnessEstimate,
+    Health, IoStatus, JointSetpoint, MotorReference, ProcessEntry, ProcessTable, SafetyState, SensorSample,
+    SetpointReason, SetpointStatus, SimTruth, StiffnessEstimate,
 };
 use vsj_dash::app::{Action, App, AppConfig, Snapshot};
+use vsj_dash::arm::ArmOutcome;
 use vsj_dash::ui;
+use vsj_wire::StatusFlags;
 
 const MS: u64 = 1_000_000;
 /// An arbitrary monotonic start, so nothing depends on 0.
@@ -120,6 +123,7 @@ fn sensor(seq: u64, t_ns: u64, theta_deg: f64) -> SensorSample {
         torque_b: -0.0111,
         theta_j: theta_deg.to_radians(),
         controller_id: ACTIVE_ID,
+        rig_flags: (StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED).bits(),
         io_flags: SensorSample::MOTORS_ENABLED,
         ..SensorSample::default()
     }
@@ -139,8 +143,31 @@ fn io_status(hold: bool) -> IoStatus {
         rate_hz: 1000.0,
         hold_active: u8::from(hold),
         port_state: PortState::Connected.code(),
+        expected_rate_hz: 1000.0,
+        rig_flags: (StatusFlags::MOTOR_A_ENABLED | StatusFlags::MOTOR_B_ENABLED).bits(),
         ..IoStatus::default()
     }
+}
+
+/// vsj-io's status in safety state `state`, the rig reporting `rig`, frames fresh at `now`.
+fn io_in(state: SafetyState, rig: StatusFlags, now_ns: u64) -> IoStatus {
+    IoStatus {
+        safety: state.code(),
+        rig_flags: rig.bits(),
+        last_frame_ns: now_ns - MS,
+        ..io_status(false)
+    }
+}
+
+/// `app` one tick later in safety state `state`, frames still arriving.
+fn enter(app: &mut App, state: SafetyState, rig: StatusFlags) {
+    tick(app, 33, |s| {
+        let mut x = sensor(6000, s.now_ns - MS, 12.0);
+        x.rig_flags = rig.bits();
+        x.io_flags = SensorSample::MOTORS_HELD_OFF;
+        s.sensors.push(x);
+        s.io.push(io_in(state, rig, s.now_ns));
+    });
 }
 
 /// Two seconds of a running stack at 30 ticks a second, the joint at 12.34 deg
@@ -290,8 +317,13 @@ fn full_view_at_100x30_shows_every_panel() {
             "taut",
             "SLACK",
             "tracking error",
-            // loop and link
+            // loop and link, safety, the status bits by name
             "1000.0 Hz",
+            "safety normal",
+            "expect 1000 Hz",
+            "gaps 0 rx 0 rej 0 stale 0 late 0 rst 0",
+            "rig MOTOR_A_ENABLED|MOTOR_B_ENABLED",
+            "io  MOTORS_ENABLED",
             "p50 21 us",
             "p99 48 us",
             "misses 3",
@@ -310,6 +342,9 @@ fn full_view_at_100x30_shows_every_panel() {
         !screen.contains("Enter"),
         "read-only mode shows no control keys:\n{screen}"
     );
+    for not_now in ["stale:", "STALE", "motors off", "!="] {
+        assert!(!screen.contains(not_now), "{not_now:?} on a live screen:\n{screen}");
+    }
     let rows = lines(&buf);
     for (name, pid, state, restarts) in [
         ("rig-sim", "1001", "running", "0"),
@@ -499,8 +534,9 @@ fn unicode_mode_draws_braille_and_box_lines() {
 #[test]
 fn every_panel_survives_zero_and_tiny_areas() {
     type Panel = fn(&App, Rect, &mut Buffer);
-    let panels: [(&str, Panel); 12] = [
+    let panels: [(&str, Panel); 13] = [
         ("header", ui::render_header),
+        ("banner", ui::render_banner),
         ("joint", ui::render_joint),
         ("stiffness_chart", ui::render_stiffness_chart),
         ("stiffness", ui::render_stiffness),
@@ -513,10 +549,20 @@ fn every_panel_survives_zero_and_tiny_areas() {
         ("stale", ui::render_stale),
         ("compact", ui::render_compact),
     ];
+    let mut estop = live_app(true, false);
+    enter(
+        &mut estop,
+        SafetyState::Estop,
+        StatusFlags::ESTOP | StatusFlags::DISARMED,
+    );
+    let mut asking = estop.clone();
+    asking.apply(Action::Arm);
     let apps = [
         App::new(config(true, false)),
         live_app(true, false),
         live_app(false, true),
+        estop,
+        asking,
     ];
     for app in &apps {
         for (name, panel) in panels {
@@ -575,6 +621,127 @@ fn paused_charts_stay_while_numbers_move() {
     assert_ne!(app.shown_charts(), &frozen);
 }
 
+#[test]
+fn an_estop_says_motors_off_press_a_to_arm() {
+    let mut app = live_app(true, false);
+    enter(&mut app, SafetyState::Estop, StatusFlags::ESTOP | StatusFlags::DISARMED);
+    for (w, h) in [(100, 30), (80, 24)] {
+        let screen = text(&render(&app, w, h));
+        assert_shows(
+            &screen,
+            &[
+                "motors off: press a to arm (E-stop released?)",
+                "E-STOP",
+                "rig ESTOP|DISARMED",
+            ],
+        );
+    }
+    let screen = text(&render(&app, 100, 30));
+    assert_shows(&screen, &["safety e-stop", "io  MOTORS_HELD_OFF", "safety: e-stop"]);
+    // Read-only: the way to arm is `vsj arm`.
+    let mut ro = live_app(false, false);
+    enter(&mut ro, SafetyState::WatchdogAwaitingArm, StatusFlags::DISARMED);
+    let screen = text(&render(&ro, 80, 24));
+    assert_shows(
+        &screen,
+        &[
+            "motors off: run `vsj arm` to arm (E-stop released?)",
+            "WATCHDOG-AWAITING-ARM",
+        ],
+    );
+    // Once armed and back to normal, the banner goes.
+    enter(&mut app, SafetyState::Normal, StatusFlags::MOTOR_A_ENABLED);
+    assert_eq!(app.banner(), None);
+    assert!(!text(&render(&app, 80, 24)).contains("press a to arm"));
+}
+
+#[test]
+fn a_asks_y_arms_and_the_answer_is_logged() {
+    let mut app = live_app(true, false);
+    enter(&mut app, SafetyState::Estop, StatusFlags::DISARMED);
+    app.apply(Action::Arm);
+    let screen = text(&render(&app, 80, 24));
+    assert_shows(&screen, &["Arm the motors? y/n"]);
+    assert!(
+        !screen.contains("press a to arm"),
+        "the question replaces the banner:\n{screen}"
+    );
+    app.apply(Action::Yes);
+    assert_eq!(app.take_commands(), vec![vsj_dash::Command::Arm]);
+    app.arm_finished(Ok(ArmOutcome::Armed));
+    // Wide enough for each event on one line.
+    let screen = text(&render(&app, 160, 30));
+    assert_shows(&screen, &["armed: re-enabling"]);
+    assert!(!screen.contains("Arm the motors?"), "{screen}");
+
+    app.apply(Action::Arm);
+    app.apply(Action::Yes);
+    let _ = app.take_commands();
+    app.arm_finished(Ok(ArmOutcome::EstopActive));
+    assert_shows(
+        &text(&render(&app, 160, 30)),
+        &["arm refused: the E-stop is still pressed"],
+    );
+}
+
+#[test]
+fn read_only_refuses_to_arm_with_a_message() {
+    let mut app = live_app(false, false);
+    enter(&mut app, SafetyState::Estop, StatusFlags::ESTOP);
+    app.apply(Action::Arm);
+    app.apply(Action::Yes);
+    assert!(app.take_commands().is_empty());
+    let screen = text(&render(&app, 160, 30));
+    assert_shows(
+        &screen,
+        &["read-only: arming needs vsj-dash --control (or run `vsj arm`)"],
+    );
+    assert!(!screen.contains("Arm the motors?"), "{screen}");
+}
+
+#[test]
+fn live_values_are_stale_100_ms_after_the_last_frame() {
+    let mut app = live_app(false, false);
+    // 300 ms without a frame: not yet "stack not running" (1 s), but not current either.
+    tick(&mut app, 300, |s| {
+        let mut io = io_status(false);
+        io.last_frame_ns = s.now_ns - 300 * MS;
+        s.io.push(io);
+    });
+    let screen = text(&render(&app, 100, 30));
+    assert_shows(
+        &screen,
+        &["rate stale: no frame for 0.3 s", "(stale)", "STALE: NO FRAME FOR 0.3 S"],
+    );
+    assert!(!screen.contains("p50 21 us"), "latency shown as current:\n{screen}");
+    assert!(!screen.contains("stack not running"), "{screen}");
+    let screen = text(&render(&app, 80, 24));
+    assert_shows(&screen, &["rate stale: no frame for 0.3 s"]);
+    // A lost port is stale at once.
+    tick(&mut app, 33, |s| {
+        s.sensors.push(sensor(9000, s.now_ns - MS, 1.0));
+        let mut io = io_status(false);
+        io.port_state = PortState::Lost.code();
+        s.io.push(io);
+    });
+    assert_shows(&text(&render(&app, 100, 30)), &["rate stale: port lost"]);
+}
+
+#[test]
+fn a_rate_off_the_expected_one_is_flagged() {
+    let mut app = live_app(false, false);
+    tick(&mut app, 33, |s| {
+        s.sensors.push(sensor(9000, s.now_ns - MS, 1.0));
+        let mut io = io_in(SafetyState::RateMismatch, StatusFlags::DISARMED, s.now_ns);
+        io.rate_hz = 500.0;
+        s.io.push(io);
+    });
+    for (w, h) in [(100, 30), (80, 24)] {
+        let screen = text(&render(&app, w, h));
+        assert_shows(&screen, &["rate 500.0!=1000 Hz", "rate-mismatch: the frame rate"]);
+    }
+}
+
 /// `cargo test -p vsj-dash --test widgets print_screens -- --ignored --nocapture`
 #[test]
 #[ignore = "prints screens for a look"]
@@ -587,4 +754,9 @@ fn print_screens() {
     let mut app = live_app(false, true);
     tick(&mut app, 1500, |_| {});
     println!("ascii stale 80x24:\n{}\n", text(&render(&app, 80, 24)));
+    let mut app = live_app(true, false);
+    enter(&mut app, SafetyState::Estop, StatusFlags::ESTOP | StatusFlags::DISARMED);
+    println!("e-stop 100x30:\n{}\n", text(&render(&app, 100, 30)));
+    app.apply(Action::Arm);
+    println!("arm question 80x24:\n{}\n", text(&render(&app, 80, 24)));
 }

@@ -1,11 +1,13 @@
-//! Control mode: the target the keys edit, the setpoints and swaps they ask the runner
-//! for ([`Command`]), and the answers to them.
+//! Control mode: the target the keys edit, the setpoints, swaps and operator arms they
+//! ask the runner for ([`Command`]), the question an arm asks first ([`Prompt`]), and
+//! the answers to them.
 
 use std::fmt::Write as _;
 
 use vsj_bus::{JointSetpoint, StiffnessEstimate};
 
 use super::{App, RunState, Severity, short_id, tidy};
+use crate::arm::ArmOutcome;
 
 /// How long the inverter may take to answer a setpoint the dash sent.
 pub const SETPOINT_ANSWER_NS: u64 = 2_000_000_000;
@@ -33,6 +35,29 @@ pub enum Action {
     ToggleAuto,
     /// Start a controller swap.
     Swap,
+    /// Ask whether to arm the motors ([`Prompt::Arm`]); `y` then sends the operator arm.
+    Arm,
+    /// Yes to the question on the screen.
+    Yes,
+    /// No to the question on the screen.
+    No,
+}
+
+/// A question on the screen, waiting for `y` or `n` (any other key is a no).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Prompt {
+    /// Arm the motors: `y` sends the operator arm to vsj-io ([`Command::Arm`]).
+    Arm,
+}
+
+impl Prompt {
+    /// The question.
+    #[must_use]
+    pub fn text(self) -> &'static str {
+        match self {
+            Prompt::Arm => "Arm the motors? y/n",
+        }
+    }
 }
 
 /// Something the runner must do for the app (the app itself touches nothing).
@@ -43,6 +68,9 @@ pub enum Command {
     /// Swap the `pid` controller through the launcher, then report with
     /// [`App::swap_finished`].
     Swap,
+    /// Send the operator arm to vsj-io ([`crate::arm::arm`]), then report with
+    /// [`App::arm_finished`].
+    Arm,
 }
 
 /// The last answer to a setpoint the dash sent.
@@ -98,6 +126,8 @@ pub struct Control {
     pub send: SendState,
     /// A swap started by the dash is running.
     pub swap_running: bool,
+    /// An operator arm sent by the dash awaits vsj-io's answer.
+    pub arm_running: bool,
 }
 
 impl Default for Control {
@@ -113,6 +143,7 @@ impl Default for Control {
             last_id: 0,
             send: SendState::Idle,
             swap_running: false,
+            arm_running: false,
         }
     }
 }
@@ -175,9 +206,17 @@ impl App {
         }
     }
 
-    /// Applies a user action.
+    /// Applies a user action. While a question is on the screen, `y` answers it and
+    /// any other action first takes it back.
     pub fn apply(&mut self, action: Action) {
         self.dirty = true;
+        if let Some(prompt) = self.prompt.take() {
+            match action {
+                Action::Yes => return self.confirmed(prompt),
+                Action::No => return self.log(Severity::Info, "arm: not confirmed".to_owned()),
+                _ => self.log(Severity::Info, "arm: not confirmed".to_owned()),
+            }
+        }
         match action {
             Action::Quit => self.state = RunState::Quit,
             Action::TogglePause => {
@@ -185,6 +224,20 @@ impl App {
                     Some(_) => None,
                     None => Some(self.charts.clone()),
                 };
+            }
+            Action::Yes | Action::No => {} // nothing was asked
+            Action::Arm if self.control.is_none() => {
+                self.log(
+                    Severity::Info,
+                    "read-only: arming needs vsj-dash --control (or run `vsj arm`)".to_owned(),
+                );
+            }
+            Action::Arm => {
+                if self.control.as_ref().is_some_and(|c| c.arm_running) {
+                    self.log(Severity::Info, "arm: one is already waiting for vsj-io".to_owned());
+                } else {
+                    self.prompt = Some(Prompt::Arm);
+                }
             }
             Action::Angle(_) | Action::Stiffness(_) | Action::Send | Action::ToggleAuto | Action::Swap
                 if self.control.is_none() =>
@@ -223,6 +276,31 @@ impl App {
                     self.commands.push(Command::Swap);
                 }
             }
+        }
+    }
+
+    fn confirmed(&mut self, prompt: Prompt) {
+        match prompt {
+            Prompt::Arm => {
+                if let Some(c) = &mut self.control {
+                    c.arm_running = true;
+                }
+                self.log(Severity::Info, "arm: asking vsj-io".to_owned());
+                self.commands.push(Command::Arm);
+            }
+        }
+    }
+
+    /// Reports how an operator arm ended: vsj-io's outcome, or why there was none.
+    pub fn arm_finished(&mut self, result: Result<ArmOutcome, String>) {
+        self.dirty = true;
+        if let Some(c) = &mut self.control {
+            c.arm_running = false;
+        }
+        match result {
+            Ok(o @ (ArmOutcome::Armed | ArmOutcome::NotRequired)) => self.log(Severity::Info, o.to_string()),
+            Ok(o @ ArmOutcome::EstopActive) => self.log(Severity::Error, format!("arm {o}")),
+            Err(e) => self.log(Severity::Error, format!("arm failed: {e}")),
         }
     }
 
@@ -333,6 +411,9 @@ impl App {
         if c.swap_running {
             s.push_str(" | swapping");
         }
+        if c.arm_running {
+            s.push_str(" | arming");
+        }
         Some(s)
     }
 }
@@ -387,6 +468,60 @@ mod tests {
         app.update(s);
         let line = app.control_line().unwrap_or_default();
         assert!(line.contains("REJECTED above-ceiling"), "{line}");
+    }
+
+    #[test]
+    fn arm_asks_first_and_y_sends_it() {
+        let mut app = App::new(AppConfig {
+            control: true,
+            ..AppConfig::default()
+        });
+        app.apply(Action::Arm);
+        assert_eq!(app.prompt, Some(Prompt::Arm));
+        assert!(app.take_commands().is_empty(), "nothing sent before y");
+        app.apply(Action::Yes);
+        assert_eq!(app.prompt, None);
+        assert_eq!(app.take_commands(), vec![Command::Arm]);
+        assert!(app.control_line().unwrap_or_default().contains("arming"));
+        app.apply(Action::Arm);
+        assert_eq!(app.prompt, None, "one at a time");
+        app.arm_finished(Ok(ArmOutcome::EstopActive));
+        assert_eq!(app.events[0].text, "arm refused: the E-stop is still pressed");
+        assert_eq!(app.events[0].severity, Severity::Error);
+        app.arm_finished(Ok(ArmOutcome::Armed));
+        assert_eq!(app.events[0].text, "armed: re-enabling");
+    }
+
+    #[test]
+    fn n_or_any_other_key_takes_the_question_back() {
+        let mut app = App::new(AppConfig {
+            control: true,
+            ..AppConfig::default()
+        });
+        app.apply(Action::Arm);
+        app.apply(Action::No);
+        assert_eq!(app.prompt, None);
+        app.apply(Action::Arm);
+        app.apply(Action::TogglePause);
+        assert_eq!(app.prompt, None);
+        assert!(app.paused(), "the other key still does its job");
+        app.apply(Action::Yes);
+        assert!(app.take_commands().is_empty(), "a y with nothing asked sends nothing");
+        assert_eq!(app.events[0].text, "arm: not confirmed");
+    }
+
+    #[test]
+    fn read_only_refuses_to_arm() {
+        let mut app = App::new(AppConfig::default());
+        app.apply(Action::Arm);
+        app.apply(Action::Yes);
+        assert_eq!(app.prompt, None);
+        assert!(app.take_commands().is_empty());
+        assert!(
+            app.events[0].text.starts_with("read-only: arming needs"),
+            "{:?}",
+            app.events
+        );
     }
 
     #[test]

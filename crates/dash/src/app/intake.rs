@@ -66,6 +66,7 @@ impl App {
             // No sensor samples to tell: go by the status report.
             self.hold_changed(new.hold_active != 0);
         }
+        self.fold_safety(self.io, &new);
         self.io = Some(new);
         self.dirty = true;
     }

@@ -10,13 +10,16 @@
 //! - `events`: the event log ([`LogEntry`], [`Severity`]).
 //! - `processes`: the process rows ([`ProcessRow`]) and their events.
 //! - `control`: the control target and the keys' actions ([`Action`], [`Command`],
-//!   [`Control`], [`SendState`]).
+//!   [`Control`], [`SendState`], [`Prompt`]).
+//! - `safety`: vsj-io's safety state: live or stale values, the [`Banner`] under the
+//!   header (motors off and how to arm them), safety events.
 
 mod control;
 mod events;
 mod history;
 mod intake;
 mod processes;
+mod safety;
 
 use std::collections::VecDeque;
 
@@ -26,12 +29,13 @@ use vsj_bus::{
 };
 
 pub use control::{
-    ANGLE_STEP_RAD, AUTO_SEND_DELAY_NS, Action, Command, Control, SETPOINT_ANSWER_NS, STIFFNESS_STEP, SendState,
+    ANGLE_STEP_RAD, AUTO_SEND_DELAY_NS, Action, Command, Control, Prompt, SETPOINT_ANSWER_NS, STIFFNESS_STEP, SendState,
 };
 pub use events::{BRIEF_HOLD_NS, EVENT_CAPACITY, LogEntry, Severity, clock_utc};
 pub use history::{CHART_POINT_NS, Charts, Series};
 pub use intake::HEALTH_STALE_NS;
 pub use processes::{ProcessRow, TABLE_STALE_NS};
+pub use safety::Banner;
 
 /// No sensor sample for this long: the stack is shown as not running.
 pub const STALE_AFTER_NS: u64 = 1_000_000_000;
@@ -163,6 +167,8 @@ pub struct App {
     pub active: Option<ActiveSetpoint>,
     /// The control target (control mode only).
     pub control: Option<Control>,
+    /// The question on the screen, waiting for `y` or `n`.
+    pub prompt: Option<Prompt>,
     /// Event log, newest first.
     pub events: VecDeque<LogEntry>,
     /// The latest feed problem, if any.
@@ -204,6 +210,7 @@ impl App {
             health: Vec::new(),
             active: None,
             control,
+            prompt: None,
             events: VecDeque::new(),
             feed_error: None,
             frames: 0,

@@ -6,6 +6,13 @@
 //! [`snapshot`] reads the bus for at most [`WAIT`]; the [`StatusSnapshot`] it returns
 //! serializes to the JSON of `vsj status --json` (snake_case keys, SI units except
 //! where a key names another) and renders as its text with [`StatusSnapshot::text`].
+//! [`StatusSnapshot::from_samples`] builds one from samples read elsewhere (tests).
+//!
+//! The live values (sensor readings, rate, latencies) are marked stale, not shown as
+//! current, once the link is gone ([`crate::safety::freshness`]): `stale`,
+//! `stale_reason` and `last_frame_age_s` in JSON, `stale: no frame for 3.2 s` in the text.
+//! vsj-io's safety state, the rig's status bits (by name) and the link counters are in
+//! the `io` part.
 
 mod text;
 
@@ -17,9 +24,11 @@ use vsj_bus::ProcessState;
 use serde::Serialize;
 use vsj_bus::HealthState;
 use vsj_bus::{
-    Bus, Health, Instance, IoStatus, NodeLiveness, OpenError, PortError, ProcessEntry, ProcessTable, SensorSample,
-    SetpointReason, SetpointStatus, SimTruth, StiffnessEstimate, WaitOutcome,
+    Bus, Health, Instance, IoStatus, NodeLiveness, OpenError, PortError, ProcessEntry, ProcessTable, SafetyState,
+    SensorSample, SetpointReason, SetpointStatus, SimTruth, StiffnessEstimate, WaitOutcome,
 };
+
+use crate::safety::{self, Freshness};
 
 /// The longest [`snapshot`] waits for data.
 pub const WAIT: Duration = Duration::from_millis(1500);
@@ -53,6 +62,14 @@ pub enum StatusError {
 pub struct StatusSnapshot {
     /// The instance.
     pub instance: String,
+    /// The live values (`sensors`, `io.rate_hz` and latencies, `loop`) are not current:
+    /// no sensor frame for more than 100 ms, none yet, the port not connected, or
+    /// vsj-io reporting no link.
+    pub stale: bool,
+    /// Why they are stale (`no frame for 3.2 s`), if they are.
+    pub stale_reason: Option<String>,
+    /// Seconds since the newest sensor frame arrived (None: none yet).
+    pub last_frame_age_s: Option<f64>,
     /// Live bus nodes (processes) of the instance, whoever started them.
     pub nodes: Vec<Node>,
     /// The newest sensor sample.
@@ -109,8 +126,12 @@ pub struct Stiffness {
 /// The control loop's health, from vsj-io.
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopHealth {
-    /// Sensor frame rate, Hz.
+    /// Sensor frame rate, Hz (the last measured when `stale`).
     pub rate_hz: f64,
+    /// The frame rate the rig file states (`io.frame_rate_hz`), Hz (0: not stated).
+    pub expected_rate_hz: f64,
+    /// The rate and latencies are the last known, not current.
+    pub stale: bool,
     /// Median frame-in to command-out latency, µs.
     pub latency_p50_us: f64,
     /// 99th percentile of the same, µs.
@@ -137,8 +158,10 @@ pub struct Node {
 /// The newest sensor sample ([`SensorSample`]).
 #[derive(Debug, Clone, Serialize)]
 pub struct Sensors {
-    /// Frame sequence number.
+    /// Frame sequence number: vsj-io's 64-bit seq, continuous across rig restarts.
     pub seq: u64,
+    /// Times the rig restarted under vsj-io (from its status; None without one).
+    pub rig_restarts: Option<u64>,
     /// Rig clock, s since rig power-up.
     pub rig_time_s: f64,
     /// Joint angle, rad.
@@ -163,8 +186,16 @@ pub struct Sensors {
     pub torque_b: f64,
     /// Rig status bits as the firmware sent them.
     pub rig_flags: u32,
+    /// The rig status bits set, by name (`vsj_wire::StatusFlags`), lowest bit first.
+    pub rig_flag_names: Vec<String>,
     /// vsj-io state bits.
     pub io_flags: u32,
+    /// The vsj-io state bits set, by name ([`safety::IO_FLAGS`]).
+    pub io_flag_names: Vec<String>,
+    /// The readings may be used ([`SensorSample::readings_valid`]).
+    pub readings_valid: bool,
+    /// This sample is the last received, not current (see [`StatusSnapshot::stale`]).
+    pub stale: bool,
     /// [`SensorSample::HOLD_ACTIVE`] is set.
     pub hold_active: bool,
     /// [`SensorSample::MOTORS_ENABLED`] is set.
@@ -202,6 +233,39 @@ pub struct IoLink {
     pub latency_p50_s: f64,
     /// 99th percentile of the same, s.
     pub latency_p99_s: f64,
+    /// vsj-io's safety state ([`SafetyState::name_of`]): why the motors are (not)
+    /// driven by the controller.
+    pub safety: &'static str,
+    /// The motors stay off until the operator arms them (`vsj arm`): after an E-stop,
+    /// or a watchdog trip the rig file leaves to the operator.
+    pub awaits_arm: bool,
+    /// The frame rate the rig file states (`io.frame_rate_hz`), Hz (0: not stated).
+    pub expected_rate_hz: f64,
+    /// The measured rate differs from the expected one by more than 2 %.
+    pub rate_mismatch: bool,
+    /// The rate and latencies are the last known, not current.
+    pub stale: bool,
+    /// Seconds since the last sensor frame arrived, as vsj-io reports it (None: none yet).
+    pub last_frame_age_s: Option<f64>,
+    /// The rig status bits of the last frame.
+    pub rig_flags: u32,
+    /// The same, by name.
+    pub rig_flag_names: Vec<String>,
+    /// Frames missing in the rig's sequence.
+    pub seq_gaps: u64,
+    /// Frames with RX_ERROR: the firmware's decoder rejected a command.
+    pub rx_errors: u64,
+    /// Frames with COMMAND_REJECTED.
+    pub commands_rejected: u64,
+    /// Frames not answered because a newer one had arrived, or they waited in the port.
+    pub stale_frames: u64,
+    /// Commands not sent because their frame was older than one period.
+    pub late_answers: u64,
+    /// Times the rig restarted under vsj-io.
+    pub rig_restarts: u64,
+    /// The safety state, typed (None: a code this build does not know).
+    #[serde(skip)]
+    pub safety_state: Option<SafetyState>,
 }
 
 /// A process of the launcher's table.
@@ -260,16 +324,24 @@ pub struct Truth {
     pub watchdog_tripped: bool,
 }
 
-/// The newest samples read, before they are turned into a [`StatusSnapshot`].
-#[derive(Debug, Default)]
-struct Samples {
-    sensors: Option<SensorSample>,
-    io: Option<IoStatus>,
-    table: Option<ProcessTable>,
-    truth: Option<SimTruth>,
-    setpoint: Option<SetpointStatus>,
-    stiffness: Option<StiffnessEstimate>,
-    healths: Vec<Health>,
+/// The newest sample of each topic, before it is turned into a [`StatusSnapshot`]
+/// ([`StatusSnapshot::from_samples`]); `None` for a topic nothing was read from.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    /// The newest sensor sample.
+    pub sensors: Option<SensorSample>,
+    /// The newest vsj-io status.
+    pub io: Option<IoStatus>,
+    /// The launcher's process table.
+    pub table: Option<ProcessTable>,
+    /// The simulator's truth.
+    pub truth: Option<SimTruth>,
+    /// The inverter's setpoint status.
+    pub setpoint: Option<SetpointStatus>,
+    /// The stiffness estimates.
+    pub stiffness: Option<StiffnessEstimate>,
+    /// The newest health report of each process seen.
+    pub healths: Vec<Health>,
 }
 
 /// Takes one snapshot of the stack running in `instance`: lists its live nodes, then
@@ -351,11 +423,27 @@ pub fn snapshot(instance: &Instance) -> Result<StatusSnapshot, StatusError> {
         stiffness: st,
         healths,
     };
-    Ok(assemble(instance, nodes, samples))
+    Ok(StatusSnapshot::from_samples(
+        instance,
+        nodes,
+        samples,
+        vsj_bus::monotonic_ns(),
+    ))
 }
 
-/// The snapshot of the samples read; `nodes` without this process's own.
-fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples) -> StatusSnapshot {
+impl StatusSnapshot {
+    /// The snapshot of `samples` read from `instance` at `now_ns` (`CLOCK_MONOTONIC`,
+    /// [`vsj_bus::monotonic_ns`]: it dates the last frame); `nodes` are the live bus
+    /// nodes, this process's own left out.
+    #[must_use]
+    pub fn from_samples(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64) -> StatusSnapshot {
+        assemble(instance, nodes, samples, now_ns)
+    }
+}
+
+fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64) -> StatusSnapshot {
+    let fresh = safety::freshness(samples.io.as_ref(), samples.sensors.map(|s| s.host_rx_ns), now_ns);
+    let stale = fresh.is_stale();
     let Samples {
         sensors: s,
         io: i,
@@ -365,14 +453,21 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples) -> StatusSn
         stiffness: st,
         healths,
     } = samples;
+    let Freshness {
+        last_frame_age_s,
+        stale: stale_reason,
+    } = fresh;
     StatusSnapshot {
         instance: instance.to_string(),
+        stale,
+        stale_reason,
+        last_frame_age_s,
         nodes: nodes
             .into_iter()
             .filter(|n| n.pid != Some(std::process::id()))
             .collect(),
-        sensors: s.map(sensors_out),
-        io: i.map(io_out),
+        sensors: s.map(|s| sensors_out(s, i.map(|i| i.rig_restarts), stale)),
+        io: i.map(|i| io_out(i, now_ns, stale)),
         launcher_pid: t.map(|t: ProcessTable| t.launcher_pid),
         processes: t.map(|t| {
             t.processes()
@@ -401,6 +496,8 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples) -> StatusSn
         }),
         loop_: i.map(|i: IoStatus| LoopHealth {
             rate_hz: i.rate_hz,
+            expected_rate_hz: i.expected_rate_hz,
+            stale,
             latency_p50_us: i.latency_p50_ns as f64 * 1e-3,
             latency_p99_us: i.latency_p99_ns as f64 * 1e-3,
             deadline_misses: i.deadline_misses,
@@ -411,9 +508,10 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples) -> StatusSn
     }
 }
 
-fn sensors_out(s: SensorSample) -> Sensors {
+fn sensors_out(s: SensorSample, rig_restarts: Option<u64>, stale: bool) -> Sensors {
     Sensors {
         seq: s.seq,
+        rig_restarts,
         rig_time_s: s.rig_time_us as f64 / 1e6,
         theta_j: s.theta_j,
         omega_j: s.omega_j,
@@ -426,7 +524,11 @@ fn sensors_out(s: SensorSample) -> Sensors {
         torque_a: s.torque_a,
         torque_b: s.torque_b,
         rig_flags: s.rig_flags,
+        rig_flag_names: safety::rig_flag_list(s.rig_flags),
         io_flags: s.io_flags,
+        io_flag_names: safety::io_flag_list(s.io_flags),
+        readings_valid: s.readings_valid(),
+        stale,
         hold_active: s.has_io_flag(SensorSample::HOLD_ACTIVE),
         motors_enabled: s.has_io_flag(SensorSample::MOTORS_ENABLED),
         controller_lost: s.has_io_flag(SensorSample::CONTROLLER_LOST),
@@ -434,7 +536,8 @@ fn sensors_out(s: SensorSample) -> Sensors {
     }
 }
 
-fn io_out(s: IoStatus) -> IoLink {
+fn io_out(s: IoStatus, now_ns: u64, stale: bool) -> IoLink {
+    let safety_state = s.safety().ok();
     IoLink {
         port: PortState::name_of(s.port_state),
         rate_hz: s.rate_hz,
@@ -448,6 +551,21 @@ fn io_out(s: IoStatus) -> IoLink {
         active_controller_id: s.active_controller_id,
         latency_p50_s: s.latency_p50_ns as f64 / 1e9,
         latency_p99_s: s.latency_p99_ns as f64 / 1e9,
+        safety: SafetyState::name_of(s.safety),
+        awaits_arm: safety_state.is_some_and(safety::awaits_arm),
+        expected_rate_hz: s.expected_rate_hz,
+        rate_mismatch: !stale && safety::rate_off(s.rate_hz, s.expected_rate_hz).is_some(),
+        stale,
+        last_frame_age_s: (s.last_frame_ns != 0).then(|| now_ns.saturating_sub(s.last_frame_ns) as f64 * 1e-9),
+        rig_flags: s.rig_flags,
+        rig_flag_names: safety::rig_flag_list(s.rig_flags),
+        seq_gaps: s.seq_gaps,
+        rx_errors: s.rx_errors,
+        commands_rejected: s.commands_rejected,
+        stale_frames: s.stale_frames,
+        late_answers: s.late_answers,
+        rig_restarts: s.rig_restarts,
+        safety_state,
     }
 }
 
@@ -495,6 +613,9 @@ fn truth_out(s: SimTruth) -> Truth {
 mod tests {
     use super::*;
 
+    /// The monotonic clock of the snapshots, ns.
+    pub(super) const NOW: u64 = 10_000_000_000;
+
     pub(super) fn instance() -> Instance {
         Instance::new("status-test").unwrap()
     }
@@ -518,6 +639,8 @@ mod tests {
             sensors: Some(SensorSample {
                 seq: 1234,
                 rig_time_us: 2_500_000,
+                host_rx_ns: NOW - 2_000_000,
+                rig_flags: 0x3,
                 theta_j: 0.25,
                 force_a: 3.5,
                 io_flags: SensorSample::MOTORS_ENABLED,
@@ -529,6 +652,9 @@ mod tests {
                 latency_p99_ns: 99_000,
                 cycles: 5000,
                 port_state: PortState::Connected.code(),
+                last_frame_ns: NOW - 4_000_000,
+                rig_flags: 0x3,
+                expected_rate_hz: 1000.0,
                 ..IoStatus::default()
             }),
             table: Some(table),
@@ -587,7 +713,7 @@ mod tests {
 
     #[test]
     fn own_node_is_left_out() {
-        let r = assemble(&instance(), nodes(), Samples::default());
+        let r = assemble(&instance(), nodes(), Samples::default(), NOW);
         assert_eq!(r.nodes.len(), 1);
         assert_eq!(r.nodes[0].name, "vsj-io");
     }
@@ -595,10 +721,10 @@ mod tests {
     #[test]
     fn json_keys_and_values_are_those_of_vsj_status() {
         let i = instance();
-        let r = assemble(&i, nodes(), samples());
+        let r = assemble(&i, nodes(), samples(), NOW);
         let log = vsj_launch::log_file(&i, "io").display().to_string();
         let json = serde_json::to_string(&r).unwrap();
-        let expected = r#"{"instance":"status-test","nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":0,"io_flags":2,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"position_model":null,"online":null,"truth":2.0},"loop":{"rate_hz":1000.0,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
+        let expected = r#"{"instance":"status-test","stale":false,"stale_reason":null,"last_frame_age_s":0.002,"nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_restarts":0,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"io_flags":2,"io_flag_names":["MOTORS_ENABLED"],"readings_valid":true,"stale":false,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099,"safety":"normal","awaits_arm":false,"expected_rate_hz":1000.0,"rate_mismatch":false,"stale":false,"last_frame_age_s":0.004,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"seq_gaps":0,"rx_errors":0,"commands_rejected":0,"stale_frames":0,"late_answers":0,"rig_restarts":0},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"position_model":null,"online":null,"truth":2.0},"loop":{"rate_hz":1000.0,"expected_rate_hz":1000.0,"stale":false,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
         assert_eq!(json, expected.replace("LOG", &log));
     }
 }

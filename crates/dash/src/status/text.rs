@@ -3,6 +3,7 @@
 use std::fmt::Write as _;
 
 use super::StatusSnapshot;
+use crate::safety;
 
 const NO_DATA: &str = "no data";
 
@@ -10,9 +11,18 @@ fn yes_no(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
 }
 
+fn names_or_none(names: &[String]) -> String {
+    if names.is_empty() {
+        "none".to_owned()
+    } else {
+        names.join("|")
+    }
+}
+
 impl StatusSnapshot {
     /// The snapshot for a person: one block per part, `no data` for a missing one;
-    /// angles in rad and deg, stiffness in N m/rad, latency in µs.
+    /// angles in rad and deg, stiffness in N m/rad, latency in µs. Once the link is gone
+    /// the live values say `stale: no frame for 3.2 s` instead of passing for current.
     #[must_use]
     pub fn text(&self) -> String {
         let r = self;
@@ -73,7 +83,19 @@ impl StatusSnapshot {
                 let _ = writeln!(o, "sensors     {NO_DATA}");
             }
             Some(s) => {
-                let _ = writeln!(o, "sensors     seq {}   rig time {:.3} s", s.seq, s.rig_time_s);
+                let restarts = s
+                    .rig_restarts
+                    .map(|n| format!(" (rig restarts {n})"))
+                    .unwrap_or_default();
+                let stale = match r.stale_reason.as_deref() {
+                    Some(why) if s.stale => format!("stale: {why}; last sample, not current: "),
+                    _ => String::new(),
+                };
+                let _ = writeln!(
+                    o,
+                    "sensors     {stale}seq {}{restarts}   rig time {:.3} s",
+                    s.seq, s.rig_time_s
+                );
                 let _ = writeln!(
                     o,
                     "  joint     theta_j {:+9.4} rad ({:+7.2} deg)   omega_j {:+8.4} rad/s",
@@ -92,14 +114,15 @@ impl StatusSnapshot {
                 }
                 let _ = writeln!(
                     o,
-                    "  flags     motors enabled {}, hold {}, controller lost {}, torque clamped {}   (io 0x{:x}, rig 0x{:x})",
+                    "  flags     motors enabled {}, hold {}, controller lost {}, torque clamped {}, readings valid {}",
                     yes_no(s.motors_enabled),
                     yes_no(s.hold_active),
                     yes_no(s.controller_lost),
                     yes_no(s.torque_clamped),
-                    s.io_flags,
-                    s.rig_flags
+                    yes_no(s.readings_valid),
                 );
+                let _ = writeln!(o, "  rig       {}", names_or_none(&s.rig_flag_names));
+                let _ = writeln!(o, "  io        {}", names_or_none(&s.io_flag_names));
             }
         }
 
@@ -110,12 +133,60 @@ impl StatusSnapshot {
             Some(i) => {
                 let _ = writeln!(
                     o,
-                    "io          port {}   rate {:.1} Hz   hold {}   active controller {}",
+                    "io          port {}   safety {}   hold {}   active controller {}",
                     i.port,
-                    i.rate_hz,
+                    i.safety,
                     yes_no(i.hold),
                     i.active_controller_id
                 );
+                if let Some(hint) = i.safety_state.and_then(safety::safety_hint) {
+                    let action = if i.awaits_arm { "; run `vsj arm`" } else { "" };
+                    let _ = writeln!(o, "  note      {hint}{action}");
+                }
+                let expected = if i.expected_rate_hz > 0.0 {
+                    format!("expected {:.1} Hz", i.expected_rate_hz)
+                } else {
+                    "expected rate not stated".to_owned()
+                };
+                let stale = if i.stale {
+                    r.stale_reason.as_deref().map(|why| format!("stale: {why}"))
+                } else {
+                    None
+                };
+                match &stale {
+                    Some(label) => {
+                        let _ = writeln!(o, "  rate      {label} (last measured {:.1} Hz; {expected})", i.rate_hz);
+                    }
+                    None => {
+                        let _ = write!(o, "  rate      {:.1} Hz ({expected})", i.rate_hz);
+                        if let Some(off) = safety::rate_off(i.rate_hz, i.expected_rate_hz) {
+                            let _ = write!(
+                                o,
+                                "   WARNING: {:.1} % off the expected rate (more than {:.0} %)",
+                                off * 100.0,
+                                safety::RATE_TOLERANCE * 100.0
+                            );
+                        }
+                        o.push('\n');
+                    }
+                }
+                match &stale {
+                    Some(label) => {
+                        let _ = writeln!(o, "  latency   {label}");
+                    }
+                    None => {
+                        let _ = writeln!(
+                            o,
+                            "  latency   p50 {:.1} us   p99 {:.1} us (frame in to command out, last 1-2 s)",
+                            i.latency_p50_s * 1e6,
+                            i.latency_p99_s * 1e6
+                        );
+                    }
+                }
+                let age = i
+                    .last_frame_age_s
+                    .map_or("no frame yet".to_owned(), |a| format!("last frame {a:.3} s ago"));
+                let _ = writeln!(o, "  rig       {}   ({age})", names_or_none(&i.rig_flag_names));
                 let _ = writeln!(
                     o,
                     "  frames    {} ok, {} crc errors, {} resyncs, {} decode errors; {} cycles, {} deadline misses",
@@ -123,9 +194,9 @@ impl StatusSnapshot {
                 );
                 let _ = writeln!(
                     o,
-                    "  latency   p50 {:.1} us   p99 {:.1} us (frame in to command out, last 1-2 s)",
-                    i.latency_p50_s * 1e6,
-                    i.latency_p99_s * 1e6
+                    "  link      {} seq gaps, {} rx errors, {} rejected commands, {} stale frames, {} late answers, \
+                     {} rig restarts",
+                    i.seq_gaps, i.rx_errors, i.commands_rejected, i.stale_frames, i.late_answers, i.rig_restarts
                 );
             }
         }
@@ -199,7 +270,7 @@ impl StatusSnapshot {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::{instance, nodes, samples};
+    use super::super::tests::{NOW, instance, nodes, samples};
     use super::super::{Samples, assemble};
 
     #[test]
@@ -210,14 +281,20 @@ mod tests {
             "instance    status-test  (vsj up, pid 41)",
             "processes   name  state           pid  restarts  health    log",
             "            io    running          42         0  active    LOG",
-            "sensors     seq 1234   rig time 2.500 s",
+            "sensors     seq 1234 (rig restarts 0)   rig time 2.500 s",
             "  joint     theta_j   +0.2500 rad ( +14.32 deg)   omega_j  +0.0000 rad/s",
             "  motor A   theta      +0.000 rad              omega     +0.000 rad/s   force    3.500 N   torque +0.0000 N m",
             "  motor B   theta      +0.000 rad              omega     +0.000 rad/s   force    0.000 N   torque +0.0000 N m",
-            "  flags     motors enabled yes, hold no, controller lost no, torque clamped no   (io 0x2, rig 0x0)",
-            "io          port connected   rate 1000.0 Hz   hold no   active controller 0",
-            "  frames    0 ok, 0 crc errors, 0 resyncs, 0 decode errors; 5000 cycles, 0 deadline misses",
+            "  flags     motors enabled yes, hold no, controller lost no, torque clamped no, readings valid yes",
+            "  rig       MOTOR_A_ENABLED|MOTOR_B_ENABLED",
+            "  io        MOTORS_ENABLED",
+            "io          port connected   safety normal   hold no   active controller 0",
+            "  rate      1000.0 Hz (expected 1000.0 Hz)",
             "  latency   p50 42.0 us   p99 99.0 us (frame in to command out, last 1-2 s)",
+            "  rig       MOTOR_A_ENABLED|MOTOR_B_ENABLED   (last frame 0.004 s ago)",
+            "  frames    0 ok, 0 crc errors, 0 resyncs, 0 decode errors; 5000 cycles, 0 deadline misses",
+            "  link      0 seq gaps, 0 rx errors, 0 rejected commands, 0 stale frames, 0 late answers, 0 rig \
+             restarts",
             "setpoint    theta_j  +28.65 deg   stiffness 2.000 N m/rad   (last request 7: accepted, feasible \
              0.500..6.000 N m/rad)",
             "stiffness   force model 1.900   position model invalid   online invalid   truth 2.000   (N m/rad)",
@@ -226,12 +303,15 @@ mod tests {
             "",
         ]
         .join("\n");
-        assert_eq!(assemble(&i, nodes(), samples()).text(), expected.replace("LOG", &log));
+        assert_eq!(
+            assemble(&i, nodes(), samples(), NOW).text(),
+            expected.replace("LOG", &log)
+        );
     }
 
     #[test]
     fn a_stack_without_launcher_or_data_says_no_data() {
-        let text = assemble(&instance(), nodes(), Samples::default()).text();
+        let text = assemble(&instance(), nodes(), Samples::default(), NOW).text();
         let expected = [
             "instance    status-test",
             "processes   no data (no launcher; live nodes: vsj-io 42)",
