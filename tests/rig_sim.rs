@@ -39,13 +39,36 @@ struct Sim {
     dir: PathBuf,
     link: PathBuf,
     pty: PathBuf,
+    /// Its stderr at info level, if started with [`Sim::start_logged`].
+    log: Option<PathBuf>,
 }
 
 impl Sim {
     fn start(tag: &str, extra: &[&str]) -> Sim {
+        Sim::spawn(tag, extra, false)
+    }
+
+    /// Like [`Sim::start`], with its log (info level) in a file: [`Sim::log`].
+    fn start_logged(tag: &str, extra: &[&str]) -> Sim {
+        Sim::spawn(tag, extra, true)
+    }
+
+    fn spawn(tag: &str, extra: &[&str], logged: bool) -> Sim {
         let instance = Instance::unique(tag);
         let dir = std::env::temp_dir().join(format!("vsj-test-{instance}"));
         let link = dir.join("rig.pty");
+        std::fs::create_dir_all(&dir).expect("test dir");
+        let log = logged.then(|| dir.join("rig-sim.log"));
+        let (stderr, level) = match &log {
+            Some(path) => (
+                Stdio::from(std::fs::File::create(path).expect("log file")),
+                "info".to_string(),
+            ),
+            None => (
+                Stdio::inherit(),
+                std::env::var("VSJ_LOG").unwrap_or_else(|_| "warn".into()),
+            ),
+        };
         // VSJ_RIG_SIM_EXE: measure another build (e.g. target/release/vsj-rig-sim).
         let exe = std::env::var_os("VSJ_RIG_SIM_EXE").unwrap_or_else(|| env!("CARGO_BIN_EXE_vsj-rig-sim").into());
         let child = Command::new(exe)
@@ -58,10 +81,11 @@ impl Sim {
             .arg("--sim")
             .arg(config("sim.toml"))
             .args(extra)
-            .env("VSJ_LOG", std::env::var("VSJ_LOG").unwrap_or_else(|_| "warn".into()))
+            .env("VSJ_LOG", level)
+            .env("NO_COLOR", "1")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .expect("spawn vsj-rig-sim");
         let mut sim = Sim {
@@ -70,6 +94,7 @@ impl Sim {
             dir,
             link,
             pty: PathBuf::new(),
+            log,
         };
         let stdout = sim.child.stdout.take().expect("piped stdout");
         let (tx, rx) = mpsc::channel();
@@ -100,6 +125,12 @@ impl Sim {
 
     fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// What it logged so far (started with [`Sim::start_logged`]).
+    fn log(&self) -> String {
+        let path = self.log.as_ref().expect("started with start_logged");
+        std::fs::read_to_string(path).unwrap_or_default()
     }
 
     /// SIGTERM (by pid), then the exit status if it exits within `limit`.
@@ -729,4 +760,270 @@ fn without_a_watchdog_the_motors_stay_on_when_the_commands_stop() {
             "motor A never reported enabled"
         );
     }
+}
+
+/// A host that keeps the rig armed: it answers every frame, with a disable while the
+/// frame shows DISARMED (the section-12 handshake) and an enable of motor A at zero
+/// torque otherwise.
+fn answer(host: &mut Host, frame: &(Header, SensorFrame)) {
+    let cmd = if frame.1.status.contains(StatusFlags::DISARMED) {
+        CommandFrame::disable(frame.0.seq)
+    } else {
+        enable_a(&frame.0, 0)
+    };
+    host.send(&frame.0, cmd);
+}
+
+/// Answers frames until one satisfies `pred` (returned), failing after `max` frames.
+fn answer_until(
+    host: &mut Host,
+    what: &str,
+    max: usize,
+    mut pred: impl FnMut(&(Header, SensorFrame)) -> bool,
+) -> (Header, SensorFrame) {
+    let mut seen = Vec::new();
+    for _ in 0..max {
+        let f = host.expect_next();
+        if pred(&f) {
+            return f;
+        }
+        answer(host, &f);
+        seen.push(f);
+    }
+    let tail: Vec<String> = seen
+        .iter()
+        .rev()
+        .take(5)
+        .map(|(h, f)| format!("{} {:?} last_command_seq {}", h.seq, f.status, f.last_command_seq))
+        .collect();
+    panic!("no frame with {what} within {max} frames; the last ones, newest first: {tail:#?}");
+}
+
+/// `vsj fault <args> --instance <sim's>` started in the background (the host must keep
+/// answering frames meanwhile).
+fn vsj_fault(sim: &Sim, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_vsj"))
+        .arg("fault")
+        .args(args)
+        .arg("--instance")
+        .arg(sim.instance.as_str())
+        .env("VSJ_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn vsj fault")
+}
+
+/// Waits for a `vsj fault` to exit, answering frames meanwhile; its stdout, which must
+/// say what it sent.
+fn fault_sent(host: &mut Host, mut child: Child) -> String {
+    while child.try_wait().expect("poll vsj fault").is_none() {
+        let f = host.expect_next();
+        answer(host, &f);
+    }
+    let out = child.wait_with_output().expect("vsj fault output");
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "vsj fault failed: {}{}",
+        stdout,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.starts_with("sent to the rig simulator of instance"), "{stdout}");
+    stdout
+}
+
+#[test]
+fn faults_injected_over_the_bus_sensor_estop_and_restart() {
+    let _one = one_at_a_time();
+    let sim = Sim::start_logged("rigsim-faults", &[]);
+    let mut host = Host::open(&sim.pty);
+    let armed = answer_until(&mut host, "the rig armed", 5_000, |f| {
+        f.1.status.contains(StatusFlags::MOTOR_A_ENABLED)
+    });
+    let encoder_a = armed.1.encoder_a;
+    assert_ne!(encoder_a, 0);
+
+    // A sensor fault of 100 ms: SENSOR_FAULT and encoder_a = 0 in every frame sampled
+    // within it, nothing before or after.
+    let cli = vsj_fault(&sim, &["--sensor-ms", "100"]);
+    let first = answer_until(&mut host, "SENSOR_FAULT", 5_000, |f| {
+        f.1.status.contains(StatusFlags::SENSOR_FAULT)
+    });
+    let mut faulty = vec![first];
+    answer(&mut host, &first);
+    let after = loop {
+        let f = host.expect_next();
+        answer(&mut host, &f);
+        if !f.1.status.contains(StatusFlags::SENSOR_FAULT) {
+            break f;
+        }
+        faulty.push(f);
+        assert!(faulty.len() <= 100, "more than 100 ms of frames flagged");
+    };
+    assert!(fault_sent(&mut host, cli).contains("sensor fault for 100 ms"));
+    let span = faulty.last().expect("flagged").0.time_us - first.0.time_us;
+    eprintln!(
+        "sensor fault: {} frames flagged over {span} us of rig time",
+        faulty.len()
+    );
+    assert_eq!(
+        span, 99_000,
+        "flagged for 100 ms of rig time (frames sampled each 1 ms)"
+    );
+    for (h, f) in &faulty {
+        assert_eq!(f.encoder_a, 0, "frame {}: the bogus reading", h.seq);
+        // A sensor fault does not disarm the rig (only a host too slow for the watchdog
+        // would).
+        assert!(
+            !f.status.contains(StatusFlags::DISARMED) || f.status.contains(StatusFlags::WATCHDOG_TRIPPED),
+            "frame {}: {:?}",
+            h.seq,
+            f.status
+        );
+    }
+    assert_eq!(
+        after.1.encoder_a, encoder_a,
+        "the encoder reads again (the motor did not move)"
+    );
+
+    // E-stop pressed: DISARMED and ESTOP, motors off, the handshake refused.
+    let cli = vsj_fault(&sim, &["--estop", "press"]);
+    let pressed = answer_until(&mut host, "ESTOP", 5_000, |f| f.1.status.contains(StatusFlags::ESTOP));
+    assert!(
+        pressed.1.status.contains(StatusFlags::DISARMED),
+        "{:?}",
+        pressed.1.status
+    );
+    assert!(!pressed.1.status.contains(StatusFlags::MOTOR_A_ENABLED));
+    fault_sent(&mut host, cli);
+    for _ in 0..100 {
+        let f = host.expect_next();
+        assert!(
+            f.1.status.contains(StatusFlags::ESTOP | StatusFlags::DISARMED),
+            "frame {}: re-armed while the E-stop is pressed: {:?}",
+            f.0.seq,
+            f.1.status
+        );
+        answer(&mut host, &f);
+    }
+    // Released: ESTOP clears, still DISARMED; the handshake re-arms it.
+    let cli = vsj_fault(&sim, &["--estop", "release"]);
+    let released = answer_until(&mut host, "ESTOP cleared", 5_000, |f| {
+        !f.1.status.contains(StatusFlags::ESTOP)
+    });
+    assert!(
+        released.1.status.contains(StatusFlags::DISARMED),
+        "released: {:?}",
+        released.1.status
+    );
+    answer(&mut host, &released);
+    fault_sent(&mut host, cli);
+    answer_until(&mut host, "re-armed after the release", 5_000, |f| {
+        f.1.status.contains(StatusFlags::MOTOR_A_ENABLED)
+    });
+
+    // Restart: seq and rig time back to 0, disarmed, motors off.
+    let mut prev = host.expect_next();
+    answer(&mut host, &prev);
+    let cli = vsj_fault(&sim, &["--restart"]);
+    let restarted = loop {
+        let f = host.expect_next();
+        if f.0.seq < prev.0.seq {
+            break f;
+        }
+        answer(&mut host, &f);
+        prev = f;
+        assert!(prev.0.time_us < 60_000_000, "no restart");
+    };
+    eprintln!(
+        "restart: frame {} at {} us, then frame {} at {} us: {:?}",
+        prev.0.seq, prev.0.time_us, restarted.0.seq, restarted.0.time_us, restarted.1.status
+    );
+    assert_eq!((restarted.0.seq, restarted.0.time_us), (0, 0));
+    assert!(restarted.1.status.contains(StatusFlags::DISARMED));
+    assert!(
+        !restarted
+            .1
+            .status
+            .intersects(StatusFlags::MOTOR_A_ENABLED | StatusFlags::WATCHDOG_TRIPPED)
+    );
+    assert_eq!(restarted.1.last_command_seq, 0);
+    assert_eq!(restarted.1.encoder_a, after.1.encoder_a, "the joint stays where it was");
+    fault_sent(&mut host, cli);
+    answer(&mut host, &restarted);
+    let rearmed = answer_until(&mut host, "re-armed after the restart", 5_000, |f| {
+        f.1.status.contains(StatusFlags::MOTOR_A_ENABLED)
+    });
+    assert!(rearmed.0.seq < 5_000, "seq counts from 0: {}", rearmed.0.seq);
+    assert_eq!(host.counters().rejected(), 0, "{:?}", host.counters());
+    let log = sim.log();
+    assert_eq!(log.matches("fault injected").count(), 4, "{log}");
+}
+
+#[test]
+fn frames_written_before_a_host_connects_wait_in_the_pty() {
+    let _one = one_at_a_time();
+    let sim = Sim::start("rigsim-buffered", &["--buffer-frames-without-host", "40"]);
+    // Let the rig run well past the 40 frames before a host opens the pty.
+    std::thread::sleep(Duration::from_millis(500));
+    let mut host = Host::open(&sim.pty);
+    for k in 0..40u32 {
+        let (h, f) = host.expect_next();
+        assert_eq!((h.seq, h.time_us), (k, u64::from(k) * 1_000), "buffered frame {k}");
+        assert!(f.status.contains(StatusFlags::DISARMED));
+    }
+    let (fresh, _) = host.expect_next();
+    eprintln!(
+        "after the 40 waiting frames: frame {} at {} us",
+        fresh.seq, fresh.time_us
+    );
+    assert!(fresh.seq > 200, "then the current frames: {}", fresh.seq);
+    let mut prev = fresh;
+    for _ in 0..50 {
+        let (h, _) = host.expect_next();
+        assert_eq!(h.seq, prev.seq.wrapping_add(1));
+        prev = h;
+    }
+    assert_eq!(host.counters().rejected(), 0, "{:?}", host.counters());
+}
+
+#[test]
+fn without_the_option_no_frame_waits_for_the_first_host() {
+    let _one = one_at_a_time();
+    let sim = Sim::start("rigsim-nobuffer", &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut host = Host::open(&sim.pty);
+    let (h, _) = host.expect_next();
+    assert!(h.seq > 200, "the first frame a host reads is a current one: {}", h.seq);
+}
+
+#[test]
+fn enables_answering_old_frames_are_counted_in_the_exit_summary() {
+    let _one = one_at_a_time();
+    let mut sim = Sim::start_logged("rigsim-stale", &[]);
+    let mut host = Host::open(&sim.pty);
+    arm(&mut host);
+    let old = host.expect_next();
+    // Four newer frames arrive unanswered; then three enables answer `old`.
+    for _ in 0..4 {
+        host.expect_next();
+    }
+    for _ in 0..3 {
+        host.send(&old.0, enable_a(&old.0, 0));
+    }
+    // Disables from here on (never counted).
+    for _ in 0..20 {
+        let f = host.expect_next();
+        host.send(&f.0, CommandFrame::disable(f.0.seq));
+    }
+    let status = sim.terminate(Duration::from_secs(5)).expect("exits on SIGTERM");
+    assert!(status.success(), "{status}");
+    let log = sim.log();
+    let line = log
+        .lines()
+        .find(|l| l.contains("stopped: "))
+        .unwrap_or_else(|| panic!("no summary line in {log}"));
+    assert!(line.contains("stale_enables 3,"), "{line}");
 }

@@ -41,6 +41,11 @@ struct Cli {
     /// 11): a deliberately non-conforming firmware, for `vsj rig-check` tests.
     #[arg(long)]
     accept_out_of_order: bool,
+    /// Before the first host opens the pty, write up to N frames into it anyway, so that
+    /// they wait in the host's input when it connects ("stale frames at connect"; the pty
+    /// holds about 450).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    buffer_frames_without_host: u64,
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -75,6 +80,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     opts.corrupt_probability = cli.corrupt_probability;
     opts.wait = vsj_bus::WaitPolicy::from_env()?;
+    opts.buffer_frames_without_host = cli.buffer_frames_without_host;
     let summary = rig_sim::run(opts)?;
     tracing::info!("stopped: {summary}");
     Ok(())

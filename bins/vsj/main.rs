@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod args;
 mod arm;
 mod echo;
+mod fault;
 mod identify;
 mod model_cmd;
 mod setpoint;
@@ -54,6 +55,8 @@ enum Command {
     Status,
     /// Print the samples of one topic as they arrive, one line each.
     Echo(echo::EchoArgs),
+    /// Inject a fault into the rig simulator: a failed sensor, the E-stop, a restart.
+    Fault(fault::FaultArgs),
     /// Send one joint setpoint; says whether the inverter accepted it, and why not.
     Setpoint(setpoint::SetpointArgs),
     /// Replace a running controller make-before-break: the new one starts in standby,
@@ -125,6 +128,7 @@ fn main() -> ExitCode {
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Fault(a) => instance(&cli.instance).and_then(|i| fault::fault(&i, &a, out)),
         Command::Swap(a) => instance(&cli.instance).and_then(|i| swap::swap(&i, &a, out)),
         Command::Arm(a) => instance(&cli.instance).and_then(|i| arm::arm(&i, &a, out)),
         Command::Dash { control, ascii, window } => instance(&cli.instance).and_then(|instance| {

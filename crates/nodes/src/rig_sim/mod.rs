@@ -18,7 +18,16 @@
 //! - **No host** (every slave fd closed: the master reads EIO): nothing is written, the
 //!   rig keeps simulating, and frames flow again as soon as a host opens the slave.
 //!   A write that cannot complete within [`WRITE_TIMEOUT`] drops the frame; the loop is
-//!   never blocked longer than that.
+//!   never blocked longer than that. Exception, on purpose:
+//!   [`RigSimOptions::buffer_frames_without_host`] frames are written before the first
+//!   host opens the pty; the pty keeps them (about 20 KB, some 450 frames) and the host
+//!   finds them waiting in its input when it opens the device: *stale frames at
+//!   connect*. A frame that no longer fits ends the buffering.
+//! - **Fault injection** (`vsj fault`): [`SimFault`] requests on the bus, looked for every
+//!   few ms of rig time, each id applied once at a frame boundary ([`vsj_sim::Fault`]:
+//!   a sensor fault, the E-stop pressed or released, a rig restart). The transient after
+//!   each fault (peak torque, motor motion) is logged when the next one comes and at the
+//!   end.
 //!
 //! # Threads and timing
 //! A **reader thread** sleeps on the master's descriptor
@@ -45,9 +54,11 @@ use vsj_bus::HealthState;
 
 use serial2::SerialPort;
 use tracing::{debug, error, info, warn};
-use vsj_bus::{Bus, ExternalTorque, Instance, OpenError, Pacer, PortError, SimTruth, WaitPolicy, monotonic_ns};
+use vsj_bus::{
+    Bus, ExternalTorque, Instance, OpenError, Pacer, PortError, SimFault, SimTruth, WaitPolicy, monotonic_ns,
+};
 use vsj_model::RigParams;
-use vsj_sim::{CommandOutcome, Rig, SimConfig, Truth};
+use vsj_sim::{CommandOutcome, FaultWindow, Rig, SimConfig, Truth};
 use vsj_wire::{COMMAND_FRAME_LEN, CommandFrame, DecodeError, Decoder, Frame, Header, SENSOR_FRAME_LEN};
 
 use crate::health::HealthReporter;
@@ -60,6 +71,7 @@ pub const MAX_CATCH_UP: Duration = Duration::from_millis(500);
 /// How long a write may wait for room in the pty before the frame is dropped.
 pub const WRITE_TIMEOUT: Duration = Duration::from_millis(2);
 
+mod faults;
 mod link;
 mod reader;
 mod sim_loop;
@@ -96,6 +108,9 @@ pub struct RigSimOptions {
     pub corrupt_probability: Option<f64>,
     /// How the main thread waits for each frame's send time.
     pub wait: WaitPolicy,
+    /// Frames written into the pty before the first host opens it (default 0: none), so
+    /// that they wait in the host's input when it connects.
+    pub buffer_frames_without_host: u64,
 }
 
 impl RigSimOptions {
@@ -109,12 +124,13 @@ impl RigSimOptions {
             sim,
             corrupt_probability: None,
             wait: WaitPolicy::default(),
+            buffer_frames_without_host: 0,
         }
     }
 }
 
 /// What a run did, returned when it stops.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct RigSimSummary {
     /// Sensor frames sampled (sent, dropped, or sampled while no host was connected).
     pub frames_sampled: u64,
@@ -125,6 +141,9 @@ pub struct RigSimSummary {
     pub dropped_frames: u64,
     /// Frames sampled while no host had the pty open (not written).
     pub frames_without_host: u64,
+    /// Frames written into the pty before the first host opened it
+    /// ([`RigSimOptions::buffer_frames_without_host`]; also counted as sent).
+    pub frames_buffered_without_host: u64,
     /// Frame slots skipped because the loop stalled for longer than [`MAX_CATCH_UP`].
     pub overruns: u64,
     /// Frames sent after their send time because the loop woke late (made up for by
@@ -149,7 +168,20 @@ pub struct RigSimSummary {
     pub echoes_ignored: u64,
     /// Times a host opened the pty.
     pub host_connects: u64,
-    /// Rig clock at the end, us.
+    /// Fault requests applied (`vsj fault`).
+    pub faults_injected: u64,
+    /// Rig restarts among them.
+    pub restarts: u64,
+    /// Peak |applied torque| of motor A over the run, N m.
+    pub peak_torque_a_nm: f64,
+    /// Peak |applied torque| of motor B over the run, N m.
+    pub peak_torque_b_nm: f64,
+    /// Largest |motor A angle change| after a fault, from its angle when the fault came,
+    /// over every fault of the run, rad (0 without faults).
+    pub max_motion_after_fault_a_rad: f64,
+    /// The same for motor B, rad.
+    pub max_motion_after_fault_b_rad: f64,
+    /// Simulated time at the end, us (since the simulator started: across rig restarts).
     pub rig_time_us: u64,
 }
 
@@ -158,8 +190,9 @@ impl fmt::Display for RigSimSummary {
         write!(
             f,
             "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} late, {} overruns, \
-             {} corrupted; {} commands received ({} refused, {} out of order), stale_enables {}, \
-             {} rx errors, {} echoes ignored; {} host connects",
+             {} corrupted, {} buffered before the first host; {} commands received ({} refused, {} out of \
+             order), stale_enables {}, {} rx errors, {} echoes ignored; {} host connects; {} faults injected \
+             ({} restarts); peak |torque| A {:.3} B {:.3} N m; max |motor motion| after a fault A {:.3} B {:.3} rad",
             self.rig_time_us as f64 * 1e-6,
             self.frames_sampled,
             self.frames_sent,
@@ -168,6 +201,7 @@ impl fmt::Display for RigSimSummary {
             self.late_frames,
             self.overruns,
             self.corrupted_frames,
+            self.frames_buffered_without_host,
             self.commands_applied,
             self.commands_refused,
             self.commands_out_of_order,
@@ -175,6 +209,12 @@ impl fmt::Display for RigSimSummary {
             self.rx_errors,
             self.echoes_ignored,
             self.host_connects,
+            self.faults_injected,
+            self.restarts,
+            self.peak_torque_a_nm,
+            self.peak_torque_b_nm,
+            self.max_motion_after_fault_a_rad,
+            self.max_motion_after_fault_b_rad,
         )
     }
 }
@@ -258,6 +298,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         link,
         corrupt_probability,
         wait,
+        buffer_frames_without_host,
     } = opts;
     if let Some(p) = corrupt_probability {
         if !(0.0..=1.0).contains(&p) {
@@ -313,6 +354,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     let bus = Bus::open(&instance, NODE_NAME)?;
     let truth_pub = bus.publisher::<SimTruth>()?;
     let ext_sub = bus.subscriber::<ExternalTorque>()?;
+    let fault_sub = bus.subscriber::<SimFault>()?;
     let mut health = HealthReporter::new(&bus, NODE_NAME, HealthState::Starting)?;
 
     let link_guard = LinkGuard::install(&link, &slave_path)?;
@@ -367,10 +409,23 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         pending: VecDeque::new(),
         need_delimiter: false,
         stalled: false,
+        buffer_left: buffer_frames_without_host,
+        faults: faults::FaultIntake::default(),
+        next_fault_poll_us: 0,
+        window: None,
         summary: RigSimSummary::default(),
     };
+    if buffer_frames_without_host > 0 {
+        info!("writing up to {buffer_frames_without_host} frames into the pty before a host opens it");
+    }
     health.set_state(HealthState::Running);
-    sim_loop.run(&bus, &truth_pub, &ext_sub, &mut health);
+    let ports = sim_loop::Ports {
+        bus: &bus,
+        truth: &truth_pub,
+        external_torque: &ext_sub,
+        faults: &fault_sub,
+    };
+    sim_loop.run(&ports, &mut health);
     health.set_state(HealthState::Stopping);
 
     let summary = sim_loop.finish(&stop, reader);

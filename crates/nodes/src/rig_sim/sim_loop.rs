@@ -102,17 +102,28 @@ pub(super) struct SimLoop {
     pub(super) need_delimiter: bool,
     /// The last write timed out: try the next ones without waiting until one succeeds.
     pub(super) stalled: bool,
+    /// Frames still to write into the pty before the first host opens it.
+    pub(super) buffer_left: u64,
+    /// Fault requests taken so far.
+    pub(super) faults: super::faults::FaultIntake,
+    /// Simulated time of the next look for fault requests, us.
+    pub(super) next_fault_poll_us: u64,
+    /// The transient after the latest fault.
+    pub(super) window: Option<FaultWindow>,
     pub(super) summary: RigSimSummary,
 }
 
+/// The bus ports of the loop.
+pub(super) struct Ports<'a> {
+    pub(super) bus: &'a Bus,
+    pub(super) truth: &'a vsj_bus::Publisher<SimTruth>,
+    pub(super) external_torque: &'a vsj_bus::Subscriber<ExternalTorque>,
+    pub(super) faults: &'a vsj_bus::Subscriber<SimFault>,
+}
+
 impl SimLoop {
-    pub(super) fn run(
-        &mut self,
-        bus: &Bus,
-        truth_pub: &vsj_bus::Publisher<SimTruth>,
-        ext_sub: &vsj_bus::Subscriber<ExternalTorque>,
-        health: &mut HealthReporter,
-    ) {
+    pub(super) fn run(&mut self, ports: &Ports<'_>, health: &mut HealthReporter) {
+        let bus = ports.bus;
         let mut k: u64 = 0;
         let max_behind = (u64::try_from(MAX_CATCH_UP.as_micros()).unwrap_or(u64::MAX) / self.timing.period_us).max(1);
         loop {
@@ -149,20 +160,77 @@ impl SimLoop {
             let frame_time = self.timing.frame_time(k);
             self.apply_commands_until(frame_time);
             self.rig.advance_to(frame_time);
-            if let Ok(Some(ext)) = ext_sub.latest() {
+            if let Ok(Some(ext)) = ports.external_torque.latest() {
                 self.rig.set_external_torque(ext.tau_e);
+            }
+            if frame_time >= self.next_fault_poll_us {
+                self.next_fault_poll_us = frame_time + super::faults::FAULT_POLL_US;
+                self.poll_faults(ports.faults);
             }
             let (header, body) = self.rig.sample();
             self.summary.frames_sampled += 1;
             let sent = self.send_frame(&header, &body);
-            let mut truth = sim_truth(header.seq, &self.rig.truth());
+            let t = self.rig.truth();
+            self.observe(frame_time, &t);
+            let mut truth = sim_truth(header.seq, &t);
             truth.sent_ns = if sent { monotonic_ns() } else { 0 };
-            if let Err(e) = truth_pub.publish(truth) {
+            if let Err(e) = ports.truth.publish(truth) {
                 debug!("sim-truth publish failed: {e}");
             }
             health.set_wait(self.pacer.report());
             health.cycle();
             k += 1;
+        }
+    }
+
+    /// Applies the fault requests that came in since the last look, each id once.
+    fn poll_faults(&mut self, sub: &vsj_bus::Subscriber<SimFault>) {
+        let mut requests = Vec::new();
+        if let Err(e) = sub.drain(|r| requests.push(r)) {
+            debug!("receiving fault requests: {e}");
+        }
+        for req in requests {
+            match self.faults.accept(&req) {
+                None => debug!("fault request {} again: already applied", req.id),
+                Some(Err(e)) => warn!("fault request {} refused: {e}", req.id),
+                Some(Ok(fault)) => {
+                    self.close_window();
+                    let now = self.rig.now_us();
+                    info!(
+                        "fault injected (request {}): {} at rig time {:.3} s, frame {}",
+                        req.id,
+                        fault.describe(),
+                        self.rig.rig_time_us() as f64 * 1e-6,
+                        self.rig.firmware().newest_seq().map_or(0, |s| s.wrapping_add(1)),
+                    );
+                    self.window = Some(FaultWindow::open(fault, now, &self.rig.truth()));
+                    self.rig.inject(fault);
+                    self.summary.faults_injected += 1;
+                    if fault == vsj_sim::Fault::Restart {
+                        self.summary.restarts += 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Takes the truth of the frame sampled at simulated time `now_us` into the peaks.
+    fn observe(&mut self, now_us: u64, t: &Truth) {
+        let s = &mut self.summary;
+        s.peak_torque_a_nm = s.peak_torque_a_nm.max(t.torque_a.abs());
+        s.peak_torque_b_nm = s.peak_torque_b_nm.max(t.torque_b.abs());
+        if let Some(w) = &mut self.window {
+            w.observe(now_us, t);
+        }
+    }
+
+    /// Logs the transient after the latest fault and keeps its motion in the summary.
+    fn close_window(&mut self) {
+        if let Some(w) = self.window.take() {
+            info!("after the {w}");
+            let s = &mut self.summary;
+            s.max_motion_after_fault_a_rad = s.max_motion_after_fault_a_rad.max(w.max_motion_rad.0);
+            s.max_motion_after_fault_b_rad = s.max_motion_after_fault_b_rad.max(w.max_motion_rad.1);
         }
     }
 
@@ -240,6 +308,9 @@ impl SimLoop {
             }
         }
         if !host {
+            if self.summary.host_connects == 0 && self.buffer_left > 0 {
+                return self.buffer_frame(frame.get(..len).unwrap_or_default(), header.seq);
+            }
             self.summary.frames_without_host += 1;
             return false;
         }
@@ -284,6 +355,37 @@ impl SimLoop {
         }
     }
 
+    /// Writes one frame into the pty before any host has opened it (it waits in the
+    /// slave's input); the first that does not fit ends the buffering.
+    fn buffer_frame(&mut self, frame: &[u8], seq: u32) -> bool {
+        match self.write_all(frame) {
+            Ok(()) => {
+                self.buffer_left -= 1;
+                self.summary.frames_buffered_without_host += 1;
+                self.summary.frames_sent += 1;
+                if self.buffer_left == 0 {
+                    info!(
+                        "{} frames wait in the pty for its first host",
+                        self.summary.frames_buffered_without_host
+                    );
+                }
+                true
+            }
+            Err((written, e)) => {
+                self.buffer_left = 0;
+                self.summary.dropped_frames += 1;
+                if written > 0 {
+                    self.need_delimiter = true;
+                }
+                info!(
+                    "the pty took {} frames before a host opened it (frame {seq}: {e}); buffering ends",
+                    self.summary.frames_buffered_without_host
+                );
+                false
+            }
+        }
+    }
+
     /// Writes all of `bytes`; on failure returns how many went out.
     pub(super) fn write_all(&self, bytes: &[u8]) -> Result<(), (usize, std::io::Error)> {
         let mut written = 0;
@@ -306,6 +408,7 @@ impl SimLoop {
 
     /// Stops the reader thread and returns the summary.
     pub(super) fn finish(mut self, stop: &AtomicBool, reader: JoinHandle<()>) -> RigSimSummary {
+        self.close_window();
         stop.store(true, Ordering::Relaxed);
         // Also unblocks a reader waiting for room in the queue: its send fails.
         drop(self.rx);
