@@ -30,7 +30,8 @@ pub const NODE_NAME: &str = "vsj-arm";
 /// vsj-io's node name: [`arm`] asks only an instance where it runs.
 const IO_NODE: &str = "vsj-io";
 
-/// What vsj-io did with an operator arm.
+/// What vsj-io did with an operator arm (in JSON: `armed`, `not-required`,
+/// `e-stop-active`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ArmOutcome {
@@ -40,6 +41,7 @@ pub enum ArmOutcome {
     /// Nothing was latched: the motors were not held off for the operator.
     NotRequired,
     /// Refused: the rig still reports its E-stop pressed.
+    #[serde(rename = "e-stop-active")]
     EstopActive,
 }
 

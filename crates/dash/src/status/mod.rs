@@ -245,7 +245,8 @@ pub struct IoLink {
     pub rate_mismatch: bool,
     /// The rate and latencies are the last known, not current.
     pub stale: bool,
-    /// Seconds since the last sensor frame arrived, as vsj-io reports it (None: none yet).
+    /// Seconds since the last sensor frame arrived (None: none yet): the later of vsj-io's
+    /// `last_frame_ns` and the newest sample's arrival.
     pub last_frame_age_s: Option<f64>,
     /// The rig status bits of the last frame.
     pub rig_flags: u32,
@@ -467,7 +468,7 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64
             .filter(|n| n.pid != Some(std::process::id()))
             .collect(),
         sensors: s.map(|s| sensors_out(s, i.map(|i| i.rig_restarts), stale)),
-        io: i.map(|i| io_out(i, now_ns, stale)),
+        io: i.map(|i| io_out(i, last_frame_age_s, stale)),
         launcher_pid: t.map(|t: ProcessTable| t.launcher_pid),
         processes: t.map(|t| {
             t.processes()
@@ -536,7 +537,7 @@ fn sensors_out(s: SensorSample, rig_restarts: Option<u64>, stale: bool) -> Senso
     }
 }
 
-fn io_out(s: IoStatus, now_ns: u64, stale: bool) -> IoLink {
+fn io_out(s: IoStatus, last_frame_age_s: Option<f64>, stale: bool) -> IoLink {
     let safety_state = s.safety().ok();
     IoLink {
         port: PortState::name_of(s.port_state),
@@ -556,7 +557,7 @@ fn io_out(s: IoStatus, now_ns: u64, stale: bool) -> IoLink {
         expected_rate_hz: s.expected_rate_hz,
         rate_mismatch: !stale && safety::rate_off(s.rate_hz, s.expected_rate_hz).is_some(),
         stale,
-        last_frame_age_s: (s.last_frame_ns != 0).then(|| now_ns.saturating_sub(s.last_frame_ns) as f64 * 1e-9),
+        last_frame_age_s,
         rig_flags: s.rig_flags,
         rig_flag_names: safety::rig_flag_list(s.rig_flags),
         seq_gaps: s.seq_gaps,
@@ -724,7 +725,7 @@ mod tests {
         let r = assemble(&i, nodes(), samples(), NOW);
         let log = vsj_launch::log_file(&i, "io").display().to_string();
         let json = serde_json::to_string(&r).unwrap();
-        let expected = r#"{"instance":"status-test","stale":false,"stale_reason":null,"last_frame_age_s":0.002,"nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_restarts":0,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"io_flags":2,"io_flag_names":["MOTORS_ENABLED"],"readings_valid":true,"stale":false,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099,"safety":"normal","awaits_arm":false,"expected_rate_hz":1000.0,"rate_mismatch":false,"stale":false,"last_frame_age_s":0.004,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"seq_gaps":0,"rx_errors":0,"commands_rejected":0,"stale_frames":0,"late_answers":0,"rig_restarts":0},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"position_model":null,"online":null,"truth":2.0},"loop":{"rate_hz":1000.0,"expected_rate_hz":1000.0,"stale":false,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
+        let expected = r#"{"instance":"status-test","stale":false,"stale_reason":null,"last_frame_age_s":0.002,"nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_restarts":0,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"io_flags":2,"io_flag_names":["MOTORS_ENABLED"],"readings_valid":true,"stale":false,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099,"safety":"normal","awaits_arm":false,"expected_rate_hz":1000.0,"rate_mismatch":false,"stale":false,"last_frame_age_s":0.002,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"seq_gaps":0,"rx_errors":0,"commands_rejected":0,"stale_frames":0,"late_answers":0,"rig_restarts":0},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"position_model":null,"online":null,"truth":2.0},"loop":{"rate_hz":1000.0,"expected_rate_hz":1000.0,"stale":false,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
         assert_eq!(json, expected.replace("LOG", &log));
     }
 }

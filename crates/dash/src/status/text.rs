@@ -291,7 +291,7 @@ mod tests {
             "io          port connected   safety normal   hold no   active controller 0",
             "  rate      1000.0 Hz (expected 1000.0 Hz)",
             "  latency   p50 42.0 us   p99 99.0 us (frame in to command out, last 1-2 s)",
-            "  rig       MOTOR_A_ENABLED|MOTOR_B_ENABLED   (last frame 0.004 s ago)",
+            "  rig       MOTOR_A_ENABLED|MOTOR_B_ENABLED   (last frame 0.002 s ago)",
             "  frames    0 ok, 0 crc errors, 0 resyncs, 0 decode errors; 5000 cycles, 0 deadline misses",
             "  link      0 seq gaps, 0 rx errors, 0 rejected commands, 0 stale frames, 0 late answers, 0 rig \
              restarts",
