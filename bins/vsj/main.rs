@@ -11,6 +11,7 @@ mod echo;
 mod fault;
 mod identify;
 mod model_cmd;
+mod rig_check;
 mod setpoint;
 mod status;
 mod swap;
@@ -90,6 +91,8 @@ enum Command {
     /// Identification experiments (paper sec. V): release tests, Table I, sweeps.
     #[command(subcommand)]
     Identify(identify::IdentifyCommand),
+    /// Check a rig's firmware against docs/protocol.md (stack down): PASS/FAIL per rule.
+    RigCheck(rig_check::RigCheckArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -151,6 +154,7 @@ fn main() -> ExitCode {
         Command::Check(a) => vsj_bench::check::run(&a, out.json).map_err(anyhow::Error::from),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
         Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
+        Command::RigCheck(a) => rig_check::rig_check(&rig, &cli.instance, &a, out),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
