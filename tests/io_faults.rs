@@ -4,7 +4,6 @@
 //! killed (the simulated firmware's watchdog disables the motors within 50 ms, seen in
 //! the ground truth), plus the sample stream: consecutive sequence numbers at 1 kHz.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use vsj_bus::PortState;
 
@@ -20,26 +19,6 @@ fn pid_of(status: &Value, name: &str) -> u32 {
         .and_then(|p| p["pid"].as_u64())
         .and_then(|p| u32::try_from(p).ok())
         .unwrap_or_else(|| panic!("no pid for {name} in {status}"))
-}
-
-/// A launch file like the shipped one, with extra arguments for the simulator.
-fn launch_with_sim_args(dir: &std::path::Path, extra: &[&str]) -> PathBuf {
-    let text = std::fs::read_to_string(config("launch.toml")).expect("launch.toml");
-    let marker = "args = [\"--rig\", \"{rig}\", \"--sim\", \"{launch_dir}/sim.toml\"]";
-    assert!(text.contains(marker), "launch.toml layout changed");
-    let extra: Vec<String> = extra.iter().map(|a| format!(", \"{a}\"")).collect();
-    let replaced = text.replace(
-        marker,
-        &format!(
-            "args = [\"--rig\", \"{{rig}}\", \"--sim\", \"{}/sim.toml\"{}]",
-            config("").display(),
-            extra.concat()
-        ),
-    );
-    let replaced = replaced.replace("{launch_dir}", &config("").display().to_string());
-    let path = dir.join("launch.toml");
-    std::fs::write(&path, replaced).expect("write launch file");
-    path
 }
 
 /// Every SensorSample published during `d`, from a fresh subscriber.

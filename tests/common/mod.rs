@@ -270,3 +270,23 @@ pub fn wait_data_flowing(stack: &mut Stack, after: u64, timeout: Duration) -> u6
         }
     })
 }
+
+/// A launch file like the shipped one, with extra arguments for the simulator.
+pub fn launch_with_sim_args(dir: &Path, extra: &[&str]) -> PathBuf {
+    let text = std::fs::read_to_string(config("launch.toml")).expect("launch.toml");
+    let marker = "args = [\"--rig\", \"{rig}\", \"--sim\", \"{launch_dir}/sim.toml\"]";
+    assert!(text.contains(marker), "launch.toml layout changed");
+    let extra: Vec<String> = extra.iter().map(|a| format!(", \"{a}\"")).collect();
+    let replaced = text.replace(
+        marker,
+        &format!(
+            "args = [\"--rig\", \"{{rig}}\", \"--sim\", \"{}/sim.toml\"{}]",
+            config("").display(),
+            extra.concat()
+        ),
+    );
+    let replaced = replaced.replace("{launch_dir}", &config("").display().to_string());
+    let path = dir.join("launch.toml");
+    std::fs::write(&path, replaced).expect("write launch file");
+    path
+}

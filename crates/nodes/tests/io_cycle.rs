@@ -350,20 +350,22 @@ fn an_older_frame_of_a_read_is_published_stale_and_not_answered() {
 }
 
 #[test]
-fn an_enable_is_not_sent_for_a_frame_older_than_one_period() {
+fn no_enable_is_sent_for_a_frame_when_a_newer_one_is_waiting() {
     let mut b = Bench::new();
     b.activate();
     let start = b.begin();
     let c = b.command(CONTROLLER, start.sample.seq, (0.1, 0.1));
     assert!(b.core.offer(&c));
-    let end = b
-        .core
-        .end_at(Some(c), start.sample.host_rx_ns + 1_500_000)
-        .expect("open");
-    assert!(!end.send, "1.5 ms after its frame: too old to enable on");
+    let end = b.core.end_with(Some(c), true).expect("open");
+    assert!(!end.send, "a newer frame is in: this one is stale");
     assert_eq!(b.core.safety_counters().late_answers, 1);
     let end = b.cycle_answered(CONTROLLER, (0.1, 0.1));
     assert!(end.send);
+    // A disable is always sent, stale or not.
+    let start = b.begin_with(StatusFlags::DISARMED);
+    let _ = start;
+    let end = b.core.end_with(None, true).expect("open");
+    assert!(end.send && end.frame.enable == EnableFlags::from_bits(0));
 }
 
 #[test]

@@ -81,6 +81,12 @@ pub enum InverterEvent {
         /// Where the motors are, rad.
         motors: MotorAngles,
     },
+    /// vsj-io re-enabled the motors away from the reference: the way to the setpoint was
+    /// planned again from where they are.
+    ReplannedAtReenable {
+        /// Where the motors are, rad.
+        motors: MotorAngles,
+    },
 }
 
 impl InverterEvent {
@@ -138,6 +144,11 @@ impl fmt::Display for InverterEvent {
                 "motors far from their reference ({:.1}, {:.1}) rad: moving back smoothly",
                 motors.theta_a, motors.theta_b
             ),
+            InverterEvent::ReplannedAtReenable { motors } => write!(
+                f,
+                "re-enabled with the motors at ({:.3}, {:.3}) rad: planning from there to the setpoint",
+                motors.theta_a, motors.theta_b
+            ),
         }
     }
 }
@@ -180,6 +191,8 @@ pub struct InverterCore {
     startup_done: bool,
     /// Consecutive cycles with the motors far from the reference.
     far_cycles: u32,
+    /// The last sample said vsj-io is re-enabling (hold law).
+    reenabling: bool,
     /// The last status published (re-offered to late subscribers).
     last_status: SetpointStatus,
     /// Host clock at the last re-offer, ns.
@@ -206,6 +219,7 @@ impl InverterCore {
             last_setpoint_id: None,
             startup_done: false,
             far_cycles: 0,
+            reenabling: false,
             last_status: SetpointStatus::default(),
             last_offer_ns: now_ns,
         })
@@ -326,6 +340,19 @@ impl InverterCore {
             self.startup_done = true;
             events.push(self.start_up(s, measured));
         }
+        // While vsj-io holds the motors itself (re-enabling after an outage, an E-stop, a
+        // sensor fault; an end stop) or keeps them off, the reference stays where the
+        // motors are: the controller takes over from there (bumpless), and the way to the
+        // setpoint is planned again from the measured angles once it drives.
+        let held = s.has_io_flag(SensorSample::REENABLING) || s.has_io_flag(SensorSample::MOTORS_HELD_OFF);
+        if held && self.tracker.started() {
+            self.reenabling = true;
+            self.far_cycles = 0;
+            return Some(self.reference_message(s, measured, (0.0, 0.0)));
+        }
+        if std::mem::take(&mut self.reenabling) && self.tracker.replan_from(self.now_us, measured) {
+            events.push(InverterEvent::ReplannedAtReenable { motors: measured });
+        }
         // Far from the reference for FAR_CYCLES cycles in a row (and the motors enabled):
         // re-plan.
         if self.tracker.started()
@@ -343,25 +370,30 @@ impl InverterCore {
             }
         }
         let (angles, omega_a, omega_b) = self.tracker.reference(self.now_us, measured);
-        // Feed-forward: the static load torque at the reference (eq. 6 at p of the
-        // measured joint angle, or of the accepted one when the measurement is not finite).
+        Some(self.reference_message(s, angles, (omega_a, omega_b)))
+    }
+
+    /// The motor reference of sample `s`: `angles` (rad) moving at `omega` (rad/s), with
+    /// the feed-forward of the static load torque at them (eq. 6 at p of the measured
+    /// joint angle, or of the accepted one when the measurement is not finite).
+    fn reference_message(&self, s: &SensorSample, angles: MotorAngles, omega: (f64, f64)) -> MotorReference {
         let theta_j = if s.theta_j.is_finite() {
             s.theta_j
         } else {
             self.tracker.accepted().theta_j
         };
         let (pa, pb) = self.joint.lengths(theta_j);
-        Some(MotorReference {
+        MotorReference {
             seq: s.seq,
             stamp_ns: 0,
             setpoint_id: self.last_setpoint_id.unwrap_or(0),
             theta_a_ref: angles.theta_a,
             theta_b_ref: angles.theta_b,
-            omega_a_ref: omega_a,
-            omega_b_ref: omega_b,
+            omega_a_ref: omega.0,
+            omega_b_ref: omega.1,
             tau_ff_a: self.joint.strings.torque(angles.theta_a, pa),
             tau_ff_b: self.joint.strings.torque(angles.theta_b, pb),
-        })
+        }
     }
 
     /// The first sample outside an experiment: a joint held taut (motors enabled, both

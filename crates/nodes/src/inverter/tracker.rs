@@ -12,6 +12,10 @@ use super::{InverterConfig, InverterError, Method};
 /// Measured motor angles further than this from the reference (either motor) are "far", rad.
 pub const FAR_RAD: f64 = 2.0;
 
+/// How far from the reference the motors may be at a re-enable before the inverter
+/// re-plans from them, rad.
+pub const REENABLE_REPLAN_RAD: f64 = 0.01;
+
 /// The configured initial stiffness is infeasible on this rig (another rig file than the
 /// one the inverter file was written for): the tracker holds the nearest feasible one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -166,6 +170,29 @@ impl SetpointTracker {
             return true;
         }
         false
+    }
+
+    /// Re-plan from where the motors are, whether or not a transition runs, when they
+    /// are more than [`REENABLE_REPLAN_RAD`] from the reference: at a re-enable after an
+    /// outage (the motors were off or held while the reference went on), so that the
+    /// controller starts from the measured state, not from a step. Returns whether it
+    /// re-planned.
+    pub fn replan_from(&mut self, now_us: u64, measured: MotorAngles) -> bool {
+        let off = self.current.is_some_and(|(r, _)| {
+            (measured.theta_a - r.theta_a).abs() > REENABLE_REPLAN_RAD
+                || (measured.theta_b - r.theta_b).abs() > REENABLE_REPLAN_RAD
+        });
+        if !off {
+            return false;
+        }
+        let target = self.accepted;
+        let Ok(angles) = self.angles_for(&target) else {
+            return false;
+        };
+        self.transition = Some(Transition::plan(measured, None, target, angles, &self.limits));
+        self.started_us = now_us;
+        self.current = Some((measured, None));
+        true
     }
 
     /// The reference at rig time `now_us` (us), starting (the first time) from the

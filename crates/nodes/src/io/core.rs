@@ -101,7 +101,6 @@ struct OpenCycle {
     sample: SensorSample,
     disarmed: bool,
     verdict: FrameVerdict,
-    host_rx_ns: u64,
 }
 
 /// What a sensor frame starts.
@@ -215,6 +214,10 @@ impl IoCycle {
             self.hold.active = false;
         }
         let mut sample = self.converter.convert(header, body, host_rx_ns);
+        if body.status.contains(StatusFlags::SENSOR_FAULT) {
+            // Bogus readings must not reach the velocities of the next valid frames.
+            self.converter.reset();
+        }
         sample.io_flags |= verdict.io_flags;
         if self.hold.active {
             sample.io_flags |= SensorSample::HOLD_ACTIVE;
@@ -247,7 +250,6 @@ impl IoCycle {
             sample,
             disarmed,
             verdict,
-            host_rx_ns,
         });
         CycleStart {
             sample,
@@ -273,22 +275,20 @@ impl IoCycle {
 
     /// Ends the open cycle with the active controller's `command`, if one came in time
     /// (`None`: the deadline passed). A command with a torque that is not finite counts
-    /// as none. Returns `None` when no cycle is open. The frame's age is judged as of its
-    /// arrival: see [`IoCycle::end_at`].
+    /// as none. Returns `None` when no cycle is open.
     pub fn end(&mut self, command: Option<TorqueCommand>) -> Option<CycleEnd> {
-        let now = self.open.map_or(0, |o| o.host_rx_ns);
-        self.end_at(command, now)
+        self.end_with(command, false)
     }
 
-    /// [`IoCycle::end`] at `now_ns` (`CLOCK_MONOTONIC`): an enable is sent only if the frame
-    /// it answers is at most one period old then, on the rig's clock.
-    pub fn end_at(&mut self, command: Option<TorqueCommand>, now_ns: u64) -> Option<CycleEnd> {
+    /// [`IoCycle::end`], told whether a newer frame is already waiting in the port. Then
+    /// no enable is sent for this one (it is at least one period old on a rig that keeps
+    /// its clock; the newer frame is answered next): the rig keeps its last command.
+    pub fn end_with(&mut self, command: Option<TorqueCommand>, newer_frame_waiting: bool) -> Option<CycleEnd> {
         let OpenCycle {
             header,
             sample,
             disarmed,
             verdict,
-            host_rx_ns,
         } = self.open.take()?;
         let stopping = self.stopping.is_some();
         let drive = if disarmed || stopping {
@@ -356,9 +356,9 @@ impl IoCycle {
             // A disable is always sent, however old its frame: it is always safe.
             self.hold.active = true;
             self.applied = (0.0, 0.0);
-        } else if !self.safety.answer_is_fresh(header.time_us, host_rx_ns, now_ns) {
-            // The frame waited too long: do not enable on it. The rig keeps applying the
-            // last command (or trips its watchdog); a newer frame is due.
+        } else if newer_frame_waiting {
+            // A newer frame is in: this one is stale, no enable answers it. The rig keeps
+            // applying the last command; the newer frame is answered next.
             end.send = false;
             end.hold = false;
             end.missed = false;

@@ -9,7 +9,7 @@
 //! [`IoStatus`], and survives a lost port: it reconnects with backoff and never exits
 //! because of the port.
 
-use std::os::fd::AsRawFd;
+use std::os::fd::{AsRawFd, RawFd};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use vsj_bus::HealthState;
@@ -380,7 +380,7 @@ impl Bridge {
     }
 
     /// Handle one sensor frame; returns the command frame bytes to send.
-    fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64) -> usize {
+    fn on_sensor(&mut self, header: &Header, body: &SensorFrame, host_rx_ns: u64, port_fd: RawFd) -> usize {
         let start = self.core.begin(header, body, host_rx_ns);
         let t_publish = monotonic_ns();
         match self.sensors.publish(start.sample) {
@@ -404,7 +404,7 @@ impl Bridge {
             None
         };
         let command_ns = if cmd.is_some() { monotonic_ns() } else { 0 };
-        let Some(end) = self.core.end_at(cmd, monotonic_ns()) else {
+        let Some(end) = self.core.end_with(cmd, input_waiting(port_fd)) else {
             return 0;
         };
         if end.hold_engaged {
@@ -514,6 +514,14 @@ fn open_port(path: &PathBuf, baud: u32) -> std::io::Result<SerialPort> {
     Ok(port)
 }
 
+/// Whether bytes wait to be read on `fd` (a newer frame came in), without blocking.
+fn input_waiting(fd: RawFd) -> bool {
+    use vsj_bus::wait::WaitClock as _;
+    let mut fds = [vsj_bus::wait::pollfd(fd)];
+    // A deadline already passed: a poll with a zero timeout.
+    vsj_bus::wait::SystemClock.block(&mut fds, Some(0)).is_ok() && fds[0].revents & libc::POLLIN != 0
+}
+
 /// Drops what waited in the port's input (frames sent before vsj-io opened it): the
 /// driver's buffer, then whatever a non-blocking read still finds.
 fn drain_input(port: &SerialPort, path: &std::path::Path) {
@@ -529,9 +537,15 @@ fn drain_input(port: &SerialPort, path: &std::path::Path) {
             _ => break,
         }
     }
-    if dropped > 0 {
-        tracing::info!("dropped {dropped} bytes that waited in {}", path.display());
-    }
+    tracing::info!(
+        "discarded the input that waited in {} (never answered){}",
+        path.display(),
+        if dropped > 0 {
+            format!("; {dropped} bytes more came in meanwhile, dropped too")
+        } else {
+            String::new()
+        }
+    );
 }
 
 /// How long a frame wait lasts before vsj-io publishes its status and health anyway.
@@ -689,7 +703,7 @@ pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
                         continue;
                     }
                     newest = Some(*header);
-                    let len = b.on_sensor(header, body, rx_ns);
+                    let len = b.on_sensor(header, body, rx_ns, port.as_raw_fd());
                     b.cycle.encoded_ns = monotonic_ns();
                     if len > 0
                         && let Err(e) = port.write_all(b.out.get(..len).unwrap_or(&[]))

@@ -22,8 +22,10 @@
 //! | stopping | motors off |
 //! | re-enable | [`REENABLE_US`] of hold law from the measured state, controllers re-initialising |
 //!
-//! An answer is also refused when its frame is older than one period on the rig's clock
-//! ([`SafetyPolicy::answer_is_fresh`]).
+//! Stale input never gets an enable: vsj-io drops what waited in the port when it opens
+//! it, answers only the newest frame of a read, and sends no enable for a frame when a
+//! newer one is already waiting (on a rig that keeps its clock, that frame is then at
+//! least one period old). See `IoCycle::end_with`.
 
 use std::collections::VecDeque;
 
@@ -33,6 +35,10 @@ use vsj_wire::{Header, StatusFlags, seq_at_or_after};
 
 /// Frames in a row with consistent timing a new link needs before the motors are enabled.
 pub const LINK_CHECK_FRAMES: u32 = 8;
+/// The same after a rig restart under a running link: its frames are read live (nothing
+/// waited in the port), so only the new time base is established; the rate meter keeps
+/// the rig's rate (and flags a restarted rig that came up at another one).
+pub const RESTART_CHECK_FRAMES: u32 = 2;
 /// How long the hold law drives after an outage before the controller takes over, us of
 /// rig time.
 pub const REENABLE_US: u64 = 50_000;
@@ -46,8 +52,6 @@ pub const OUTAGE_US: u64 = 50_000;
 pub const RATE_WINDOW: usize = 16;
 /// Largest relative difference between the measured and the configured rate.
 pub const RATE_TOLERANCE: f64 = 0.02;
-/// Frames per block of the arrival-offset minimum (two blocks are kept).
-const OFFSET_BLOCK: u32 = 128;
 /// Rig time between two logs of the same counted condition (RX_ERROR, ...), us.
 const COUNTED_LOG_EVERY_US: u64 = 10_000_000;
 
@@ -285,7 +289,7 @@ pub struct SafetyCounters {
     pub commands_rejected: u64,
     /// Frames published but not answered (an older frame of a read).
     pub stale_frames: u64,
-    /// Answers not sent because their frame was older than one period.
+    /// Enables not sent because a newer frame was already waiting.
     pub late_answers: u64,
     /// Rig restarts seen.
     pub rig_restarts: u64,
@@ -319,38 +323,12 @@ impl RateMeter {
     }
 }
 
-/// The smallest (host arrival - rig time) offset over the last one to two blocks of
-/// frames, ns: the transport delay of a frame read as soon as it came. A frame's age on
-/// arrival is its own offset minus this.
-#[derive(Debug, Clone, Copy, Default)]
-struct OffsetFloor {
-    previous: Option<i128>,
-    current: Option<i128>,
-    in_block: u32,
-}
-
-impl OffsetFloor {
-    fn observe(&mut self, offset_ns: i128) {
-        self.current = Some(self.current.map_or(offset_ns, |c| c.min(offset_ns)));
-        self.in_block += 1;
-        if self.in_block >= OFFSET_BLOCK {
-            self.previous = self.current.take();
-            self.in_block = 0;
-        }
-    }
-
-    fn floor(&self) -> Option<i128> {
-        match (self.previous, self.current) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
-    }
-}
-
 /// The link's check after a (re)connect: frames in a row whose arrival offsets stay
 /// within two periods of each other.
 #[derive(Debug, Clone, Copy, Default)]
 struct LinkCheck {
+    /// Frames needed.
+    needed: u32,
     frames: u32,
     min: i128,
     max: i128,
@@ -365,7 +343,6 @@ pub struct SafetyPolicy {
     last: Option<(u32, u64)>,
     rate: RateMeter,
     rate_bad: bool,
-    offsets: OffsetFloor,
     estop_latched: bool,
     estop_pressed: bool,
     watchdog_latched: bool,
@@ -395,11 +372,13 @@ impl SafetyPolicy {
     pub fn new(cfg: SafetyConfig) -> SafetyPolicy {
         SafetyPolicy {
             cfg,
-            checking: Some(LinkCheck::default()),
+            checking: Some(LinkCheck {
+                needed: LINK_CHECK_FRAMES,
+                ..LinkCheck::default()
+            }),
             last: None,
             rate: RateMeter::default(),
             rate_bad: false,
-            offsets: OffsetFloor::default(),
             estop_latched: false,
             estop_pressed: false,
             watchdog_latched: false,
@@ -425,9 +404,11 @@ impl SafetyPolicy {
     /// the motors are enabled. Latches (E-stop, watchdog) are kept.
     pub fn new_link(&mut self) {
         // `last` is kept: a rig that restarted while the port was gone is still seen.
-        self.checking = Some(LinkCheck::default());
+        self.checking = Some(LinkCheck {
+            needed: LINK_CHECK_FRAMES,
+            ..LinkCheck::default()
+        });
         self.rate.clear();
-        self.offsets = OffsetFloor::default();
         self.reenable_pending = true;
         self.reenable_until = None;
         self.applied.clear();
@@ -467,7 +448,7 @@ impl SafetyPolicy {
         self.counters.stale_frames += 1;
     }
 
-    /// An answer not sent because its frame was too old.
+    /// An enable not sent because a newer frame was already waiting.
     pub fn note_late_answer(&mut self) {
         self.counters.late_answers += 1;
     }
@@ -495,22 +476,6 @@ impl SafetyPolicy {
         self.rate.median_us().map(|p| 1e6 / p)
     }
 
-    /// Whether an answer to the frame sampled at `rig_time_us` and received at
-    /// `host_rx_ns` may still enable the motors at `now_ns`: its age on the rig's clock
-    /// (now minus when a promptly read frame of that rig time would have arrived) is at
-    /// most one period.
-    #[must_use]
-    pub fn answer_is_fresh(&self, rig_time_us: u64, host_rx_ns: u64, now_ns: u64) -> bool {
-        let Some(floor) = self.offsets.floor() else {
-            return false;
-        };
-        let arrived_promptly = i128::from(rig_time_us) * 1000 + floor;
-        let since_rx = i128::from(now_ns.saturating_sub(host_rx_ns));
-        let age_at_rx = i128::from(host_rx_ns) - arrived_promptly;
-        let period_ns = (self.cfg.period_us() * 1e3) as i128;
-        age_at_rx + since_rx <= period_ns
-    }
-
     /// Decides sensor frame (`header`, `status`) that arrived at `host_rx_ns`.
     pub fn on_frame(&mut self, header: &Header, status: StatusFlags, host_rx_ns: u64) -> FrameVerdict {
         let (seq, t_us) = (header.seq, header.time_us);
@@ -518,12 +483,18 @@ impl SafetyPolicy {
         if let Some((last_seq, last_t)) = self.last {
             let forward = seq != last_seq && seq_at_or_after(seq, last_seq) && t_us > last_t;
             if !forward {
+                let rate_before = self.rate.clone();
                 self.counters.rig_restarts += 1;
                 self.events.push(SafetyEvent::RigRestarted {
                     from_seq: last_seq,
                     to_seq: seq,
                 });
                 self.new_link();
+                self.checking = Some(LinkCheck {
+                    needed: RESTART_CHECK_FRAMES,
+                    ..LinkCheck::default()
+                });
+                self.rate = rate_before;
                 rig_restarted = true;
             } else {
                 let slots = u64::from(seq.wrapping_sub(last_seq));
@@ -544,7 +515,6 @@ impl SafetyPolicy {
         }
         self.last = Some((seq, t_us));
         let offset = i128::from(host_rx_ns) - i128::from(t_us) * 1000;
-        self.offsets.observe(offset);
         self.check_link(offset);
         self.check_rate();
         self.note_status(status, t_us);
@@ -625,30 +595,26 @@ impl SafetyPolicy {
             return;
         };
         let spread_limit = (2.0 * self.cfg.period_us() * 1e3) as i128;
-        if check.frames == 0 {
-            *check = LinkCheck {
+        let needed = check.needed;
+        let (min, max) = (check.min.min(offset), check.max.max(offset));
+        *check = if check.frames == 0 || max - min > spread_limit {
+            // The first frame, or frames that waited (a burst) or a clock that jumps:
+            // start again here.
+            LinkCheck {
+                needed,
                 frames: 1,
                 min: offset,
                 max: offset,
-            };
-        } else {
-            let (min, max) = (check.min.min(offset), check.max.max(offset));
-            if max - min > spread_limit {
-                // Frames that waited (a burst), or a clock that jumps: start again here.
-                *check = LinkCheck {
-                    frames: 1,
-                    min: offset,
-                    max: offset,
-                };
-            } else {
-                *check = LinkCheck {
-                    frames: check.frames + 1,
-                    min,
-                    max,
-                };
             }
-        }
-        if self.checking.is_some_and(|c| c.frames >= LINK_CHECK_FRAMES) {
+        } else {
+            LinkCheck {
+                needed,
+                frames: check.frames + 1,
+                min,
+                max,
+            }
+        };
+        if self.checking.is_some_and(|c| c.frames >= c.needed) {
             self.checking = None;
             self.events.push(SafetyEvent::LinkUp);
         }

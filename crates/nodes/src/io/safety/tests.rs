@@ -118,28 +118,10 @@ fn frames_that_waited_at_connect_do_not_pass_the_link_check() {
         let v = r.policy.on_frame(&Header::sensor(i, t), StatusFlags::EMPTY, rx);
         assert_eq!(v.drive, Drive::Off, "frame {i} of a burst");
     }
-    // None of them could be answered with an enable: the oldest is 200 ms old.
-    assert!(!r.policy.answer_is_fresh(1_000_000, rx, rx));
     // Live frames then bring the link up.
     r.seq = 199;
     r.t_us = 1_000_000 + 199 * PERIOD_US;
     r.until_driving();
-}
-
-#[test]
-fn an_answer_to_a_frame_older_than_one_period_is_not_fresh() {
-    let mut r = up();
-    let t = r.t_us + PERIOD_US;
-    let seq = r.seq + 1;
-    r.frame_at(seq, t, 0);
-    let rx = t * 1000 + TRANSPORT_NS;
-    assert!(r.policy.answer_is_fresh(t, rx, rx + 200_000));
-    assert!(r.policy.answer_is_fresh(t, rx, rx + 1_000_000));
-    assert!(!r.policy.answer_is_fresh(t, rx, rx + 1_100_000));
-    // A frame read 3 ms late (it waited in the port) is stale at once.
-    let late_rx = rx + PERIOD_US * 1000 + 3_000_000;
-    r.frame_at(seq + 1, t + PERIOD_US, 3_000_000);
-    assert!(!r.policy.answer_is_fresh(t + PERIOD_US, late_rx, late_rx));
 }
 
 #[test]
@@ -314,7 +296,9 @@ fn a_rig_restart_is_a_new_link_and_counted() {
     assert_eq!(v.drive, Drive::Off);
     assert_eq!(r.policy.counters().rig_restarts, 1);
     assert!(matches!(r.events()[0], SafetyEvent::RigRestarted { to_seq: 0, .. }));
-    assert_eq!(r.until_driving(), 16 + 50);
+    // Live frames: two to set the new time base (the rate is the rig's, kept), then the
+    // gentle re-enable.
+    assert_eq!(r.until_driving(), 1 + 50);
 }
 
 #[test]
