@@ -657,7 +657,10 @@ impl Launcher {
         if since < p.spec.ready_timeout() {
             // A process waiting for something outside the stack (vsj-io for its rig's
             // port): say so now and then, and go on waiting up to its ready_timeout_ms.
-            if waiting && p.waiting_said_at.is_none_or(|t| now.saturating_duration_since(t) >= WAITING_NOTE_EVERY) {
+            if waiting
+                && p.waiting_said_at
+                    .is_none_or(|t| now.saturating_duration_since(t) >= WAITING_NOTE_EVERY)
+            {
                 p.waiting_said_at = Some(now);
                 warn!(
                     "{} is waiting (for its rig's serial port: powered and plugged in?), {} s so far; it may \
