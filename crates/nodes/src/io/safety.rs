@@ -295,31 +295,34 @@ pub struct SafetyCounters {
     pub rig_restarts: u64,
 }
 
-/// The median period of the last [`RATE_WINDOW`] frame intervals, us.
+/// The median period of the last [`RATE_WINDOW`] frame intervals, us: a ring of fixed
+/// size and a median kept up to date on each push (nothing allocated per frame).
 #[derive(Debug, Clone, Default)]
 struct RateMeter {
-    periods: VecDeque<f64>,
+    periods: [f64; RATE_WINDOW],
+    len: usize,
+    next: usize,
+    median: Option<f64>,
 }
 
 impl RateMeter {
     fn push(&mut self, period_us: f64) {
-        if self.periods.len() == RATE_WINDOW {
-            self.periods.pop_front();
-        }
-        self.periods.push_back(period_us);
+        self.periods[self.next] = period_us;
+        self.next = (self.next + 1) % RATE_WINDOW;
+        self.len = (self.len + 1).min(RATE_WINDOW);
+        self.median = (self.len == RATE_WINDOW).then(|| {
+            let mut v = self.periods;
+            v.sort_unstable_by(f64::total_cmp);
+            v[RATE_WINDOW / 2]
+        });
     }
 
     fn median_us(&self) -> Option<f64> {
-        if self.periods.len() < RATE_WINDOW {
-            return None;
-        }
-        let mut v: Vec<f64> = self.periods.iter().copied().collect();
-        v.sort_by(f64::total_cmp);
-        Some(v[v.len() / 2])
+        self.median
     }
 
     fn clear(&mut self) {
-        self.periods.clear();
+        *self = RateMeter::default();
     }
 }
 
