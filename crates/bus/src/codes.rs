@@ -147,7 +147,7 @@ wire_code! {
         Estop = 5 => "e-stop",
         /// The rig's watchdog tripped and the rig file asks for the operator (`vsj arm`).
         WatchdogAwaitingArm = 6 => "watchdog-awaiting-arm",
-        /// The joint is at an end stop: hold law, controller ignored.
+        /// The joint is at an end stop: hold law, then (after 200 ms) the controller, torque-limited.
         EndStop = 7 => "end-stop",
         /// The measured frame rate differs from `io.frame_rate_hz`: motors not enabled.
         RateMismatch = 8 => "rate-mismatch",

@@ -184,7 +184,9 @@ pub fn safety_hint(state: SafetyState) -> Option<&'static str> {
         SafetyState::SensorFaultOff => "the sensor fault lasted too long: motors off until it clears",
         SafetyState::Estop => "motors off until the operator arms them (E-stop released?)",
         SafetyState::WatchdogAwaitingArm => "the rig's watchdog tripped: motors off until the operator arms them",
-        SafetyState::EndStop => "the joint is at an end stop: hold law",
+        SafetyState::EndStop => {
+            "the joint is at an end stop: hold law, then the controller with torques limited to the hold limit"
+        }
         SafetyState::RateMismatch => "the frame rate is not the expected one: motors not enabled",
         SafetyState::CheckingLink => "new link: checking the frames before enabling the motors",
         SafetyState::Stopping => "vsj-io is stopping: motors off",

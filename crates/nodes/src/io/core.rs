@@ -254,7 +254,9 @@ impl IoCycle {
         CycleStart {
             sample,
             await_command: !disarmed && self.stopping.is_none(),
-            controller_drives: verdict.drive == Drive::Controller && !disarmed && self.stopping.is_none(),
+            controller_drives: matches!(verdict.drive, Drive::Controller | Drive::Limited(_))
+                && !disarmed
+                && self.stopping.is_none(),
             deadline_ns: host_rx_ns.saturating_add(self.deadline_ns),
             in_handover: self.arbiter.in_handover(sample.seq),
         }
@@ -305,9 +307,13 @@ impl IoCycle {
             hold_engaged: false,
             send: true,
         };
-        let usable = command.filter(|c| {
-            c.torque_a.is_finite() && c.torque_b.is_finite() && drive == Drive::Controller && c.seq == sample.seq
-        });
+        let drives = matches!(drive, Drive::Controller | Drive::Limited(_));
+        let usable =
+            command.filter(|c| c.torque_a.is_finite() && c.torque_b.is_finite() && drives && c.seq == sample.seq);
+        let limit = match drive {
+            Drive::Limited(l) => l.min(self.torque_max),
+            _ => self.torque_max,
+        };
         let (ta, tb) = match (drive, usable) {
             (Drive::Freeze(a, b), _) => {
                 self.hold.active = false;
@@ -326,12 +332,12 @@ impl IoCycle {
                 }
                 self.hold_torques(&sample)
             }
-            (Drive::Controller, Some(c)) => {
+            (Drive::Controller | Drive::Limited(_), Some(c)) => {
                 self.hold.active = false;
                 self.arbiter.consecutive_misses = 0;
                 (c.torque_a, c.torque_b)
             }
-            (Drive::Controller, None) => {
+            (Drive::Controller | Drive::Limited(_), None) => {
                 end.hold = true;
                 if self.arbiter.active != 0 {
                     end.missed = true;
@@ -349,8 +355,7 @@ impl IoCycle {
                 self.hold_torques(&sample)
             }
         };
-        let tmax = self.torque_max;
-        let (ta, tb) = (ta.clamp(-tmax, tmax), tb.clamp(-tmax, tmax));
+        let (ta, tb) = (ta.clamp(-limit, limit), tb.clamp(-limit, limit));
         if drive == Drive::Off {
             // Answer a DISARMED frame with a disable: that re-arms the rig (protocol 12).
             // A disable is always sent, however old its frame: it is always safe.

@@ -17,7 +17,7 @@
 //! | WATCHDOG_TRIPPED | logged; with `io.rearm_after_watchdog = "operator"` motors off until `vsj arm` |
 //! | ESTOP | motors off, latched off after release until `vsj arm` |
 //! | SENSOR_FAULT | readings flagged invalid; torques frozen at the mean of the last [`FREEZE_WINDOW`] applied, clipped to the hold limit, for at most [`FREEZE_MAX_US`]; then off; re-enable after it clears |
-//! | END_STOP | hold law (the controller's torque is not applied) |
+//! | END_STOP | hold law for up to [`END_STOP_HOLD_US`]; if the joint is still at the stop, the controller drives with its torque limited to the hold law's limit (it can move the joint off the stop, not press it hard into it) |
 //! | RX_ERROR, COMMAND_REJECTED | counted, logged (rate-limited) |
 //! | stopping | motors off |
 //! | re-enable | [`REENABLE_US`] of hold law from the measured state, controllers re-initialising |
@@ -46,6 +46,9 @@ pub const REENABLE_US: u64 = 50_000;
 pub const FREEZE_MAX_US: u64 = 1_000_000;
 /// Applied torques averaged for the freeze (100 ms at 1 kHz).
 pub const FREEZE_WINDOW: usize = 100;
+/// How long the hold law holds at an end stop before the controller may drive the joint
+/// off it (torque-limited), us of rig time.
+pub const END_STOP_HOLD_US: u64 = 200_000;
 /// A gap in the frames longer than this (rig time, us) is an outage.
 pub const OUTAGE_US: u64 = 50_000;
 /// Periods the rate is judged on (their median).
@@ -64,6 +67,8 @@ pub enum Drive {
     Hold,
     /// These torques (N m), whatever the controller says.
     Freeze(f64, f64),
+    /// The controller's command, each torque limited to this (N m).
+    Limited(f64),
     /// The active controller's command (or the hold law when it is late).
     Controller,
 }
@@ -215,7 +220,11 @@ impl std::fmt::Display for SafetyEvent {
                 write!(f, "sensor fault lasted {} s: motors off", FREEZE_MAX_US / 1_000_000)
             }
             SafetyEvent::SensorFaultCleared => write!(f, "sensor fault cleared"),
-            SafetyEvent::EndStop => write!(f, "rig END_STOP: hold law, controller ignored"),
+            SafetyEvent::EndStop => write!(
+                f,
+                "rig END_STOP: hold law; after {} ms at the stop the controller drives, its torques limited to the hold limit",
+                END_STOP_HOLD_US / 1000
+            ),
             SafetyEvent::EndStopCleared => write!(f, "end stop cleared"),
             SafetyEvent::RateMismatch {
                 measured_hz,
@@ -352,6 +361,8 @@ pub struct SafetyPolicy {
     watchdog_seen: bool,
     disarmed: bool,
     end_stop: bool,
+    /// Rig time the end stop was reached, us.
+    end_stop_since: u64,
     /// Rig time the sensor fault began, us.
     sensor_fault_since: Option<u64>,
     freeze: (f64, f64),
@@ -388,6 +399,7 @@ impl SafetyPolicy {
             watchdog_seen: false,
             disarmed: false,
             end_stop: false,
+            end_stop_since: 0,
             sensor_fault_since: None,
             freeze: (0.0, 0.0),
             freeze_timed_out: false,
@@ -565,9 +577,11 @@ impl SafetyPolicy {
                 }
                 _ => {
                     self.reenable_until = None;
-                    if self.end_stop {
+                    if self.end_stop && t_us.saturating_sub(self.end_stop_since) < END_STOP_HOLD_US {
                         io_flags |= SensorSample::REENABLING;
                         (Drive::Hold, SafetyState::EndStop)
+                    } else if self.end_stop {
+                        (Drive::Limited(self.cfg.hold_limit_nm), SafetyState::EndStop)
                     } else {
                         (Drive::Controller, SafetyState::Normal)
                     }
@@ -684,6 +698,7 @@ impl SafetyPolicy {
 
         let end_stop = status.contains(StatusFlags::END_STOP);
         if end_stop && !self.end_stop {
+            self.end_stop_since = t_us;
             self.events.push(SafetyEvent::EndStop);
         } else if !end_stop && self.end_stop {
             self.events.push(SafetyEvent::EndStopCleared);

@@ -176,16 +176,23 @@ fn the_freeze_is_clipped_to_the_hold_limit() {
 }
 
 #[test]
-fn an_end_stop_holds_and_the_controller_resumes_when_it_clears() {
+fn an_end_stop_holds_then_lets_the_controller_drive_off_it_with_limited_torque() {
     let mut r = up();
     r.status = StatusFlags::END_STOP;
-    let v = r.run(10);
+    let v = r.run(200);
     assert!(
         v.iter()
             .all(|v| v.drive == Drive::Hold && v.state == SafetyState::EndStop)
     );
+    assert!(v.iter().all(|v| v.io_flags & SensorSample::REENABLING != 0));
+    // Still at the stop after 200 ms: the controller may drive it off, torque-limited.
+    let v = r.run(10);
+    assert!(
+        v.iter()
+            .all(|v| v.drive == Drive::Limited(0.8) && v.state == SafetyState::EndStop)
+    );
     assert!(v.iter().all(|v| {
-        !SensorSample {
+        SensorSample {
             io_flags: v.io_flags,
             ..SensorSample::default()
         }
