@@ -307,9 +307,7 @@ impl IoCycle {
             hold_engaged: false,
             send: true,
         };
-        let drives = matches!(drive, Drive::Controller | Drive::Limited(_));
-        let usable =
-            command.filter(|c| c.torque_a.is_finite() && c.torque_b.is_finite() && drives && c.seq == sample.seq);
+        let usable = command.filter(|c| c.torque_a.is_finite() && c.torque_b.is_finite() && c.seq == sample.seq);
         let limit = match drive {
             Drive::Limited(l) => l.min(self.torque_max),
             _ => self.torque_max,
@@ -320,39 +318,19 @@ impl IoCycle {
                 (a, b)
             }
             (Drive::Off, _) => (0.0, 0.0),
-            (Drive::Hold, _) => {
-                end.hold = true;
-                if !self.hold.active {
-                    self.hold = Hold {
-                        active: true,
-                        target_a: sample.theta_a,
-                        target_b: sample.theta_b,
-                    };
-                    end.hold_engaged = true;
-                }
-                self.hold_torques(&sample)
-            }
+            (Drive::Hold, _) => self.hold_cycle(&sample, &mut end),
             (Drive::Controller | Drive::Limited(_), Some(c)) => {
                 self.hold.active = false;
                 self.arbiter.consecutive_misses = 0;
                 (c.torque_a, c.torque_b)
             }
             (Drive::Controller | Drive::Limited(_), None) => {
-                end.hold = true;
                 if self.arbiter.active != 0 {
                     end.missed = true;
                     self.deadline_misses += 1;
                     self.arbiter.consecutive_misses += 1;
                 }
-                if !self.hold.active {
-                    self.hold = Hold {
-                        active: true,
-                        target_a: sample.theta_a,
-                        target_b: sample.theta_b,
-                    };
-                    end.hold_engaged = true;
-                }
-                self.hold_torques(&sample)
+                self.hold_cycle(&sample, &mut end)
             }
         };
         let (ta, tb) = (ta.clamp(-limit, limit), tb.clamp(-limit, limit));
@@ -388,6 +366,21 @@ impl IoCycle {
             *left = left.saturating_sub(1);
         }
         Some(end)
+    }
+
+    /// A cycle of the hold law: engages it at the measured angles if it is not on yet,
+    /// and returns its torques (N m).
+    fn hold_cycle(&mut self, sample: &SensorSample, end: &mut CycleEnd) -> (f64, f64) {
+        end.hold = true;
+        if !self.hold.active {
+            self.hold = Hold {
+                active: true,
+                target_a: sample.theta_a,
+                target_b: sample.theta_b,
+            };
+            end.hold_engaged = true;
+        }
+        self.hold_torques(sample)
     }
 
     /// The hold law's torques for `s`, each motor held at its hold target.
