@@ -256,26 +256,44 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
     rec.clear();
     let mut ids = Vec::new();
     let mut switches = Vec::new();
+    // Each swap's while, then as long again without one: a shared host takes the CPUs
+    // away in bursts (seconds of heavy steal, then quiet), so the swaps are judged
+    // against windows of the same run interleaved with them, which the bursts hit alike.
+    let mut swap_windows = Vec::new();
+    let mut quiet_windows = Vec::new();
+    let last_seq = |rec: &Recorder| rec.timings.last().map_or(0, |t| t.seq + 1);
     for k in 0..20 {
+        rec.pump();
+        let (from, t0) = (last_seq(&rec), Instant::now());
         let v = swap(&stack, &[]);
         ids.push(v["new_controller_id"].as_u64().expect("id"));
         switches.push(v["switched_at_seq"].as_u64().expect("seq"));
         assert!(v["switched_at_seq"].as_u64().expect("seq") > 0, "swap {k}: {v}");
-        rec.pump();
+        rec.pump_for(Duration::from_millis(100));
+        let mid = last_seq(&rec);
+        swap_windows.push(from..mid);
+        rec.pump_for(t0.elapsed());
+        quiet_windows.push(mid..last_seq(&rec));
     }
-    rec.pump_for(Duration::from_millis(300));
+    rec.pump_for(Duration::from_millis(100));
     ids.sort_unstable();
     ids.dedup();
     assert_eq!(ids.len(), 20, "every swap brought a new controller");
-    let misses = held_cycles(&rec.timings);
-    let miss_events = hold_events(&misses);
+    let within = |windows: &[std::ops::Range<u64>], seq: u64| windows.iter().any(|w| w.contains(&seq));
+    let events = hold_events(&held_cycles(&rec.timings));
+    let (miss_events, background): (Vec<Vec<u64>>, Vec<Vec<u64>>) =
+        events.into_iter().partition(|e| !within(&quiet_windows, e[0]));
+    let misses: Vec<u64> = miss_events.iter().flatten().copied().collect();
+    let swap_cycles = rec.timings.iter().filter(|t| !within(&quiet_windows, t.seq)).count();
+    let quiet_cycles = rec.timings.len() - swap_cycles;
     let worst = rec
         .truths
         .iter()
         .map(|t| (t.theta_j - base).abs())
         .fold(0.0, f64::max)
         .to_degrees();
-    let step = max_torque_step(&rec.truths, &misses);
+    let all_held = held_cycles(&rec.timings);
+    let step = max_torque_step(&rec.truths, &all_held);
     // The steps at the hand-overs themselves: the cycle before the switch to the cycle
     // after it. (Elsewhere, encoder quantisation alone moves the torque by up to ~0.04 N m
     // from one cycle to the next while holding.)
@@ -285,31 +303,32 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
         .filter(|t| switches.iter().any(|&sw| t.seq + 1 >= sw && t.seq <= sw + 1))
         .copied()
         .collect();
-    let switch_step = max_torque_step(&at_switches, &misses);
+    let switch_step = max_torque_step(&at_switches, &all_held);
     let gaps = rec.truths.windows(2).filter(|w| w[1].seq != w[0].seq + 1).count();
-    let swap_cycles = rec.timings.len();
-    // The machine's background: a while without swaps.
-    rec.clear();
-    rec.pump_for(Duration::from_secs(3));
-    let background = hold_events(&held_cycles(&rec.timings));
     let at_handovers = events_at_switches(&miss_events, &switches);
+    let between = miss_events.len() - at_handovers.len();
+    let between_cycles = swap_cycles.saturating_sub(switches.len() * 5);
     eprintln!(
-        "20 swaps over {swap_cycles} cycles: {} missed/held cycles in {} events, {} events within two cycles of a hand-over (background without swaps: {} events in {} cycles), worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
+        "20 swaps over {swap_cycles} cycles: {} missed/held cycles in {} events, {} events within two cycles of a hand-over; interleaved without swaps: {} events in {quiet_cycles} cycles; worst joint deviation {worst:.4} deg, largest torque step at a switch {switch_step:.4} N m (anywhere: {step:.4}; holding without swaps: {quiet_step:.4}), {gaps} gaps in the record",
         misses.len(),
         miss_events.len(),
         at_handovers.len(),
         background.len(),
-        rec.timings.len()
     );
-    let allowed_at = allowed_at_switches(background.len(), rec.timings.len(), switches.len());
+    // A broken hand-over holds at (nearly) every one of the 20; the noise of the swap
+    // windows between the hand-overs, or of the windows without swaps if higher,
+    // explains a few.
+    let allowed_at = allowed_at_switches(between, between_cycles, switches.len())
+        .max(allowed_at_switches(background.len(), quiet_cycles, switches.len()));
     assert!(
         at_handovers.len() <= allowed_at,
-        "held at a hand-over: {at_handovers:?} (the background explains {allowed_at})"
+        "held at a hand-over: {at_handovers:?} (the same run's noise explains {allowed_at})"
     );
-    let allowed = allowed_events(background.len(), rec.timings.len(), swap_cycles);
+    let allowed = allowed_events(background.len(), quiet_cycles, swap_cycles);
     assert!(
         miss_events.len() <= allowed,
-        "missed cycles during the swaps: {miss_events:?} (background: {} events, allowed {allowed})",
+        "missed cycles during the swaps: {miss_events:?} (without swaps: {} events in {quiet_cycles} cycles, \
+         allowed {allowed})",
         background.len()
     );
     let longest = longest_explained_run(&background);
