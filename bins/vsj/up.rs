@@ -113,8 +113,9 @@ fn up_with_dashboard(mut launcher: Launcher, instance: &Instance, args: &UpArgs)
         .open(&log)
         .with_context(|| format!("cannot open {}", log.display()))?;
     println!(
-        "vsj up: instance {instance}; starting the stack (log {})",
-        log.display()
+        "vsj up: instance {instance}; starting the stack (log {}; iceoryx2 config {})",
+        log.display(),
+        launcher.iceoryx2_config().display()
     );
     let _ = LOG_FILE.set(std::sync::Mutex::new(file));
     let opts = vsj_dash::Options {

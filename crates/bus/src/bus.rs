@@ -79,6 +79,57 @@ pub(crate) fn config_for(instance: &Instance) -> Result<Config, OpenError> {
     Ok(config)
 }
 
+/// Where `vsj up` writes the iceoryx2 config of `instance` for other tools:
+/// `<runtime dir>/config/iceoryx2.toml` (`/tmp/vsj-run/<instance>/config/iceoryx2.toml`).
+///
+/// iceoryx2 0.10's own CLI (`iox2`) takes no config option and reads no environment
+/// variable; it loads `config/iceoryx2.toml` relative to the current directory first.
+/// So `iox2` run in [`Instance::runtime_dir`] sees the instance (docs/data.md).
+#[must_use]
+pub fn iceoryx2_config_path(instance: &Instance) -> std::path::PathBuf {
+    instance.runtime_dir().join("config").join("iceoryx2.toml")
+}
+
+/// The iceoryx2 config of `instance` as iceoryx2's TOML: the two keys in which it
+/// differs from iceoryx2's defaults, `global.root-path` and `global.prefix`, exactly as
+/// every vsj process sets them (every other key is iceoryx2's default in vsj too).
+#[must_use]
+pub fn iceoryx2_config_toml(instance: &Instance) -> String {
+    // Instance names are [A-Za-z0-9-] and the root base is a constant, so both values
+    // are plain TOML basic strings without escapes.
+    format!(
+        "# iceoryx2 config of vsj instance {instance}, written by `vsj up`.\n\
+         # For iox2 (run it in the directory above this one), Python, C and C++ clients:\n\
+         # docs/data.md. Every key not set here is iceoryx2's default, as in vsj.\n\
+         [global]\n\
+         root-path = \"{}\"\n\
+         prefix = \"{}\"\n",
+        instance.root_path(),
+        instance.prefix()
+    )
+}
+
+/// Writes [`iceoryx2_config_toml`] to [`iceoryx2_config_path`] (atomically: a reader
+/// sees the old file or the new one) and returns the path.
+///
+/// # Errors
+/// [`AdminError::Io`](crate::AdminError::Io) if the directory or file cannot be written.
+pub fn write_iceoryx2_config(instance: &Instance) -> Result<std::path::PathBuf, crate::AdminError> {
+    let path = iceoryx2_config_path(instance);
+    let io_error = |path: &std::path::Path| {
+        let instance = instance.clone();
+        let path = path.display().to_string();
+        move |source| crate::AdminError::Io { instance, path, source }
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io_error(dir))?;
+    }
+    let tmp = path.with_extension(format!("toml.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, iceoryx2_config_toml(instance)).map_err(io_error(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(io_error(&path))?;
+    Ok(path)
+}
+
 pub(crate) fn service_name(name: &str) -> Result<ServiceName, iceoryx2::service::service_name::ServiceNameError> {
     ServiceName::new(name)
 }
@@ -662,5 +713,28 @@ pub(crate) fn sleep_unless_stopped(duration: Duration) -> WaitOutcome {
             std::thread::sleep(duration);
             WaitOutcome::Timeout
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The file other tools load is the config every vsj process builds.
+    #[test]
+    fn written_config_is_what_vsj_uses() {
+        let instance = Instance::unique("config-file");
+        let dir = std::env::temp_dir().join(format!("vsj-config-test-{instance}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("iceoryx2.toml");
+        std::fs::write(&file, iceoryx2_config_toml(&instance)).unwrap();
+        let path = FilePath::new(file.display().to_string().as_bytes()).unwrap();
+        let loaded = Config::from_file(&path).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(loaded, config_for(&instance).unwrap());
+        assert_eq!(
+            iceoryx2_config_path(&instance),
+            instance.runtime_dir().join("config/iceoryx2.toml")
+        );
     }
 }

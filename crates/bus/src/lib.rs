@@ -83,7 +83,10 @@ pub mod wait;
 
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
 pub use any::{AnySample, AnySubscriber};
-pub use bus::{Bus, Publisher, Subscriber, request_shutdown, shutdown_requested};
+pub use bus::{
+    Bus, Publisher, Subscriber, iceoryx2_config_path, iceoryx2_config_toml, request_shutdown, shutdown_requested,
+    write_iceoryx2_config,
+};
 pub use codes::{
     ExitKind, HealthState, PortState, ProcessRole, ProcessState, SafetyState, SetpointReason, SwapStage, UnknownCode,
 };

@@ -207,6 +207,8 @@ pub struct Launcher {
     swap: Option<Swap>,
     /// Replaced controllers being stopped.
     retiring: Vec<Retiring>,
+    /// Where the instance's iceoryx2 config was written.
+    iceoryx2_config: PathBuf,
     // Dropped last: the bus node outlives its ports; the lock outlives the node.
     bus: Bus,
     _lock: File,
@@ -228,6 +230,17 @@ impl Launcher {
             source,
         })?;
         let lock = take_lock(instance, &runtime.join("up.lock"))?;
+        // For iox2 and Python, C or C++ clients (docs/data.md), before any process starts.
+        let iceoryx2_config = vsj_bus::write_iceoryx2_config(instance).map_err(|e| match e {
+            vsj_bus::AdminError::Io { path, source, .. } => LaunchError::Prepare {
+                path: path.into(),
+                source,
+            },
+            other => LaunchError::Prepare {
+                path: vsj_bus::iceoryx2_config_path(instance),
+                source: std::io::Error::other(other.to_string()),
+            },
+        })?;
 
         // The lock is authoritative; the node list also catches a launcher that runs
         // with another run-time directory (and names its pid).
@@ -374,6 +387,7 @@ impl Launcher {
             activate: None,
             swap: None,
             retiring: Vec::new(),
+            iceoryx2_config,
             bus,
             _lock: lock,
         })
@@ -383,6 +397,13 @@ impl Launcher {
     #[must_use]
     pub fn instance(&self) -> &Instance {
         &self.instance
+    }
+
+    /// Where the instance's iceoryx2 config was written for other tools
+    /// ([`vsj_bus::iceoryx2_config_path`]).
+    #[must_use]
+    pub fn iceoryx2_config(&self) -> &Path {
+        &self.iceoryx2_config
     }
 
     /// The launcher's bus (to subscribe to the stack's topics from the same thread).
@@ -427,10 +448,11 @@ impl Launcher {
 
     fn supervise(&mut self, tick: &mut impl FnMut(&Launcher) -> ControlFlow<()>) -> Result<(), LaunchError> {
         info!(
-            "starting instance {} ({} processes; logs in {})",
+            "starting instance {} ({} processes; logs in {}; iceoryx2 config for iox2 and other clients in {})",
             self.instance,
             self.procs.len(),
-            self.instance.runtime_dir().join("logs").display()
+            self.instance.runtime_dir().join("logs").display(),
+            self.iceoryx2_config.display()
         );
         loop {
             if self.bus.shutdown_requested() {
