@@ -34,6 +34,17 @@ macro_rules! any_topic {
                     $(AnySample::$topic(_) => Topic::$topic,)*
                 }
             }
+
+            /// Serializes the sample alone (its fields, without the topic tag), as
+            /// `vsj echo <topic> --json` prints it.
+            ///
+            /// # Errors
+            /// As the serializer's.
+            pub fn serialize_sample<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+                match self {
+                    $(AnySample::$topic(v) => v.serialize(serializer),)*
+                }
+            }
         }
 
         /// A subscriber on a topic chosen at run time.
