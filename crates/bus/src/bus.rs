@@ -16,6 +16,7 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
+use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
 
 use crate::error::{OpenError, PortError, PortKind, PublishError, ReceiveError, src};
 use crate::topic::{Instance, Message, Topic};
@@ -327,6 +328,14 @@ impl Bus {
             pubsub_is_transient,
             pubsub_is_incompatible,
         )
+        .map_err(|e| match e {
+            PortError::Incompatible { source, .. } => {
+                self.diagnose(topic, MessagingPattern::PublishSubscribe, source, || {
+                    TypeDetail::new::<T>(TypeVariant::FixedSize)
+                })
+            }
+            other => other,
+        })
     }
 
     pub(crate) fn open_event(&self, topic: Topic) -> Result<EventFactory, PortError> {
@@ -344,6 +353,121 @@ impl Bus {
             event_is_transient,
             event_is_incompatible,
         )
+        .map_err(|e| match e {
+            PortError::Incompatible { source, .. } => {
+                self.diagnose(topic, MessagingPattern::Event, source, TypeDetail::default)
+            }
+            other => other,
+        })
+    }
+
+    /// Why `topic`'s service could not be opened with vsj's settings: reads the
+    /// service's static configuration and nodes, and names the payload type (blaming
+    /// versions only when it differs) or each QoS value that differs, and the live
+    /// nodes that hold the service. Falls back to [`PortError::Incompatible`].
+    fn diagnose(
+        &self,
+        topic: Topic,
+        pattern: MessagingPattern,
+        source: crate::error::Source,
+        ours: impl FnOnce() -> TypeDetail,
+    ) -> PortError {
+        let fallback = |source| PortError::Incompatible {
+            instance: self.instance.clone(),
+            topic,
+            source,
+        };
+        let service = topic.service_name();
+        let (Ok(name), Ok(config)) = (service_name(&service), config_for(&self.instance)) else {
+            return fallback(source);
+        };
+        let Ok(Some(details)) = <Svc as iceoryx2::service::Service>::details(&name, &config, pattern) else {
+            return fallback(source);
+        };
+        let holders = holders(details.dynamic_details.as_ref());
+        let qos = topic.qos();
+        let mut differences = Vec::new();
+        let mut differ = |what: &str, found: String, vsj: String| {
+            if found != vsj {
+                differences.push(format!("{what} {found} (vsj: {vsj})"));
+            }
+        };
+        let pattern_name = if pattern == MessagingPattern::Event {
+            let e = details.static_details.event();
+            differ(
+                "max_listeners",
+                e.max_listeners().to_string(),
+                qos.max_listeners.to_string(),
+            );
+            differ(
+                "max_notifiers",
+                e.max_notifiers().to_string(),
+                qos.max_notifiers.to_string(),
+            );
+            differ("max_nodes", e.max_nodes().to_string(), qos.max_nodes.to_string());
+            "event"
+        } else {
+            let ps = details.static_details.publish_subscribe();
+            let found = &ps.message_type_details().payload;
+            let ours = ours();
+            let describe = |t: &TypeDetail| format!("{} ({} B, align {})", t.type_name(), t.size(), t.alignment());
+            if found.type_name() != ours.type_name()
+                || found.size() != ours.size()
+                || found.alignment() != ours.alignment()
+            {
+                return PortError::TypeMismatch {
+                    instance: self.instance.clone(),
+                    topic,
+                    found: describe(found),
+                    expected: describe(&ours),
+                    holders,
+                    source,
+                };
+            }
+            differ(
+                "max_publishers",
+                ps.max_publishers().to_string(),
+                qos.max_publishers.to_string(),
+            );
+            differ(
+                "max_subscribers",
+                ps.max_subscribers().to_string(),
+                qos.max_subscribers.to_string(),
+            );
+            differ("max_nodes", ps.max_nodes().to_string(), qos.max_nodes.to_string());
+            differ(
+                "subscriber_max_buffer_size",
+                ps.subscriber_max_buffer_size().to_string(),
+                qos.subscriber_max_buffer_size.to_string(),
+            );
+            differ(
+                "subscriber_max_borrowed_samples",
+                ps.subscriber_max_borrowed_samples().to_string(),
+                qos.subscriber_max_borrowed_samples.to_string(),
+            );
+            differ(
+                "history_size",
+                ps.history_size().to_string(),
+                qos.history_size.to_string(),
+            );
+            differ(
+                "enable_safe_overflow",
+                ps.has_safe_overflow().to_string(),
+                qos.enable_safe_overflow.to_string(),
+            );
+            "publish-subscribe"
+        };
+        if differences.is_empty() {
+            return fallback(source);
+        }
+        PortError::QosMismatch {
+            instance: self.instance.clone(),
+            topic,
+            pattern: pattern_name,
+            differences: differences.join(", "),
+            holders,
+            source,
+        }
     }
 
     /// Opens or creates `topic`'s service with `build`, retrying a transient failure
@@ -388,6 +512,31 @@ impl Bus {
 
     fn port_error<E: PortCreateError>(&self, topic: Topic, kind: PortKind, e: E) -> PortError {
         port_error(&self.instance, topic, kind, e)
+    }
+}
+
+/// The live nodes of a service as `name (pid N), ...`, or why there are none to name.
+fn holders(dynamic: Option<&iceoryx2::service::ServiceDynamicDetails<Svc>>) -> String {
+    use iceoryx2::node::{NodeState, NodeView};
+    let Some(dynamic) = dynamic else {
+        return "nodes unknown (no access to the service's dynamic state)".to_owned();
+    };
+    let mut alive = Vec::new();
+    let mut dead = 0;
+    for node in &dynamic.nodes {
+        match node {
+            NodeState::Alive(view) => alive.push(match view.details() {
+                Some(d) => format!("{} (pid {})", d.name().as_str(), d.process_id().value()),
+                None => format!("node {} (details unreadable)", view.id().value()),
+            }),
+            NodeState::Dead(_) => dead += 1,
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+    }
+    match (alive.is_empty(), dead) {
+        (false, _) => format!("live node(s) {}", alive.join(", ")),
+        (true, 0) => "no live node".to_owned(),
+        (true, n) => format!("no live node ({n} dead, cleaned up at the next open)"),
     }
 }
 

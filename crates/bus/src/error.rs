@@ -112,13 +112,54 @@ impl core::fmt::Display for PortKind {
 /// Opening a topic or creating one of its ports failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PortError {
-    /// The service exists with a different payload type or layout version, or with
-    /// smaller QoS than this build asks for: the processes were built from different
-    /// versions of vsj-bus.
+    /// The service exists with another payload type name or layout: the processes were
+    /// built from different versions of vsj-bus (or a client mirrors a type wrongly).
     #[error(
-        "topic {topic} in instance {instance} is in use with an incompatible type or QoS \
-         (processes built from different vsj versions?)"
+        "topic {topic} in instance {instance} is in use with payload type {found}, this build has {expected} \
+         (processes built from different vsj versions?); held by {holders}"
     )]
+    TypeMismatch {
+        /// The instance.
+        instance: Instance,
+        /// The topic.
+        topic: Topic,
+        /// The payload type found: name, size and alignment in bytes.
+        found: String,
+        /// This build's payload type, the same way.
+        expected: String,
+        /// The live nodes that have the service open, with their pids.
+        holders: String,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+    /// The service exists with the right type but other QoS than vsj's: a client created
+    /// it first (with `open_or_create()` and its own settings) instead of opening it.
+    #[error(
+        "topic {topic} in instance {instance} was created with other QoS than vsj's \
+         ({pattern} service {service}: {differences}); held by {holders}. \
+         A client created it before vsj: stop that client; clients must open() vsj's topics, \
+         not create them (docs/data.md)",
+        service = .topic.service_name()
+    )]
+    QosMismatch {
+        /// The instance.
+        instance: Instance,
+        /// The topic.
+        topic: Topic,
+        /// `"publish-subscribe"` or `"event"`.
+        pattern: &'static str,
+        /// Each setting that differs: `max_publishers 2 (vsj: 4)`, ...
+        differences: String,
+        /// The live nodes that have the service open, with their pids.
+        holders: String,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+    /// The service exists but cannot be opened with vsj's settings, for a reason its
+    /// static configuration does not show (iceoryx2's error says which).
+    #[error("topic {topic} in instance {instance} is in use with settings vsj cannot open it with")]
     Incompatible {
         /// The instance.
         instance: Instance,
