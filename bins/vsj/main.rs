@@ -11,6 +11,7 @@ mod echo;
 mod fault;
 mod identify;
 mod model_cmd;
+mod record;
 mod rig_check;
 mod setpoint;
 mod status;
@@ -52,6 +53,9 @@ enum Command {
     Plot(model_cmd::PlotCommand),
     /// Start the process set of a launch file, supervise it until Ctrl-C, stop it in order.
     Up(up::UpArgs),
+    /// Record every topic of an instance (or those named with --topic) to an MCAP file
+    /// (Foxglove, PlotJuggler, Python's mcap), until Ctrl-C; off the loop's core.
+    Record(record::RecordArgs),
     /// One snapshot of the running stack: sensors, I/O link, processes, simulator truth.
     Status,
     /// Print the samples of one topic as they arrive, one line each.
@@ -129,6 +133,7 @@ fn main() -> ExitCode {
         Command::Envelope(a) => model_cmd::envelope(&rig, &a, out),
         Command::Plot(c) => model_cmd::plot(&rig, &c, out),
         Command::Up(a) => instance(&cli.instance).and_then(|i| up::up(&rig, &i, &a, out)),
+        Command::Record(a) => instance(&cli.instance).and_then(|i| record::record(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
         Command::Fault(a) => instance(&cli.instance).and_then(|i| fault::fault(&i, &a, out)),

@@ -27,6 +27,10 @@ pub struct UpArgs {
     /// With the dashboard in the foreground: let keys change the setpoint and swap.
     #[arg(long)]
     control: bool,
+    /// Record every topic of the run to this MCAP file: `vsj record FILE` as its own
+    /// process, started before the stack and stopped after it (`vsj record --help`).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 /// How often the plain status line is printed when nothing changes.
@@ -76,8 +80,19 @@ pub fn up(rig: &Path, instance: &Instance, args: &UpArgs, out: Output) -> anyhow
         .filter(|p| !p.as_os_str().is_empty())
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
     let options = LaunchOptions::new(bin_dir, rig, launch_dir);
-    let mut launcher = Launcher::new(&config, instance, options)?;
+    let launcher = Launcher::new(&config, instance, options)?;
+    let Some(file) = &args.record else {
+        return run_stack(launcher, instance, args, out);
+    };
+    // After the launcher's checks (another launcher, a missing program), before the
+    // first process: the recording holds the whole run, and ends after the last process.
+    let recorder = crate::record::RecorderProcess::start(file, rig, instance)?;
+    let result = run_stack(launcher, instance, args, out);
+    let stopped = recorder.stop();
+    result.and(stopped)
+}
 
+fn run_stack(mut launcher: Launcher, instance: &Instance, args: &UpArgs, out: Output) -> anyhow::Result<()> {
     let on_terminal = !args.headless && !out.json && std::io::stdout().is_terminal();
     if on_terminal {
         return up_with_dashboard(launcher, instance, args);

@@ -85,6 +85,20 @@ impl McapWriter {
     /// [`RecordError::Io`] if the file cannot be created, [`RecordError::Mcap`] if the
     /// header cannot be written.
     pub fn create(path: &Path, info: &RecordingInfo, chunk_every: Duration) -> Result<McapWriter, RecordError> {
+        McapWriter::create_with_level(path, info, chunk_every, None)
+    }
+
+    /// [`McapWriter::create`] with the chunks' zstd level (1..=19; `None`: the `mcap`
+    /// crate's default, 3): a higher level makes a smaller file for more CPU.
+    ///
+    /// # Errors
+    /// As [`McapWriter::create`].
+    pub fn create_with_level(
+        path: &Path,
+        info: &RecordingInfo,
+        chunk_every: Duration,
+        zstd_level: Option<u32>,
+    ) -> Result<McapWriter, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Io {
             path: path.to_path_buf(),
             source,
@@ -98,6 +112,7 @@ impl McapWriter {
             .library(format!("vsj {}", info.vsj_version))
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(CHUNK_BYTES))
+            .compression_level(zstd_level.unwrap_or(0))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
         let clocks = Clocks::now();
