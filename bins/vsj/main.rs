@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod args;
 mod arm;
 mod echo;
+mod export;
 mod fault;
 mod identify;
 mod model_cmd;
@@ -97,6 +98,9 @@ enum Command {
     Identify(identify::IdentifyCommand),
     /// Check a rig's firmware against docs/protocol.md (stack down): PASS/FAIL per rule.
     RigCheck(rig_check::RigCheckArgs),
+    /// A recording in other formats: `vsj export csv FILE` (one CSV per topic).
+    #[command(subcommand)]
+    Export(export::ExportCommand),
 }
 
 #[derive(Debug, Subcommand)]
@@ -160,6 +164,7 @@ fn main() -> ExitCode {
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
         Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
         Command::RigCheck(a) => rig_check::rig_check(&rig, &cli.instance, &a, out),
+        Command::Export(c) => export::export(&c, out),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
