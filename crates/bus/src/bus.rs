@@ -415,14 +415,14 @@ impl Bus {
                 || found.size() != ours.size()
                 || found.alignment() != ours.alignment()
             {
-                return PortError::TypeMismatch {
+                return PortError::TypeMismatch(Box::new(crate::error::TypeConflict {
                     instance: self.instance.clone(),
                     topic,
                     found: describe(found),
                     expected: describe(&ours),
                     holders,
                     source,
-                };
+                }));
             }
             differ(
                 "max_publishers",
@@ -460,14 +460,14 @@ impl Bus {
         if differences.is_empty() {
             return fallback(source);
         }
-        PortError::QosMismatch {
+        PortError::QosMismatch(Box::new(crate::error::QosConflict {
             instance: self.instance.clone(),
             topic,
             pattern: pattern_name,
             differences: differences.join(", "),
             holders,
             source,
-        }
+        }))
     }
 
     /// Opens or creates `topic`'s service with `build`, retrying a transient failure

@@ -114,49 +114,12 @@ impl core::fmt::Display for PortKind {
 pub enum PortError {
     /// The service exists with another payload type name or layout: the processes were
     /// built from different versions of vsj-bus (or a client mirrors a type wrongly).
-    #[error(
-        "topic {topic} in instance {instance} is in use with payload type {found}, this build has {expected} \
-         (processes built from different vsj versions?); held by {holders}"
-    )]
-    TypeMismatch {
-        /// The instance.
-        instance: Instance,
-        /// The topic.
-        topic: Topic,
-        /// The payload type found: name, size and alignment in bytes.
-        found: String,
-        /// This build's payload type, the same way.
-        expected: String,
-        /// The live nodes that have the service open, with their pids.
-        holders: String,
-        /// The iceoryx2 error.
-        #[source]
-        source: Source,
-    },
+    #[error(transparent)]
+    TypeMismatch(Box<TypeConflict>),
     /// The service exists with the right type but other QoS than vsj's: a client created
     /// it first (with `open_or_create()` and its own settings) instead of opening it.
-    #[error(
-        "topic {topic} in instance {instance} was created with other QoS than vsj's \
-         ({pattern} service {service}: {differences}); held by {holders}. \
-         A client created it before vsj: stop that client; clients must open() vsj's topics, \
-         not create them (docs/data.md)",
-        service = .topic.service_name()
-    )]
-    QosMismatch {
-        /// The instance.
-        instance: Instance,
-        /// The topic.
-        topic: Topic,
-        /// `"publish-subscribe"` or `"event"`.
-        pattern: &'static str,
-        /// Each setting that differs: `max_publishers 2 (vsj: 4)`, ...
-        differences: String,
-        /// The live nodes that have the service open, with their pids.
-        holders: String,
-        /// The iceoryx2 error.
-        #[source]
-        source: Source,
-    },
+    #[error(transparent)]
+    QosMismatch(Box<QosConflict>),
     /// The service exists but cannot be opened with vsj's settings, for a reason its
     /// static configuration does not show (iceoryx2's error says which).
     #[error("topic {topic} in instance {instance} is in use with settings vsj cannot open it with")]
@@ -218,6 +181,53 @@ pub enum PortError {
         /// The topic's `subscriber_max_buffer_size`.
         max: usize,
     },
+}
+
+/// A topic in use with another payload type ([`PortError::TypeMismatch`]).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "topic {topic} in instance {instance} is in use with payload type {found}, this build has {expected} \
+     (processes built from different vsj versions?); held by {holders}"
+)]
+pub struct TypeConflict {
+    /// The instance.
+    pub instance: Instance,
+    /// The topic.
+    pub topic: Topic,
+    /// The payload type found: name, size and alignment in bytes.
+    pub found: String,
+    /// This build's payload type, the same way.
+    pub expected: String,
+    /// The live nodes that have the service open, with their pids.
+    pub holders: String,
+    /// The iceoryx2 error.
+    #[source]
+    pub source: Source,
+}
+
+/// A topic in use with other QoS than vsj's ([`PortError::QosMismatch`]).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "topic {topic} in instance {instance} was created with other QoS than vsj's \
+     ({pattern} service {service}: {differences}); held by {holders}. \
+     A client created it before vsj: stop that client; clients must open() vsj's topics, \
+     not create them (docs/data.md)",
+    service = .topic.service_name()
+)]
+pub struct QosConflict {
+    /// The instance.
+    pub instance: Instance,
+    /// The topic.
+    pub topic: Topic,
+    /// `"publish-subscribe"` or `"event"`.
+    pub pattern: &'static str,
+    /// Each setting that differs: `max_publishers 2 (vsj: 4)`, ...
+    pub differences: String,
+    /// The live nodes that have the service open, with their pids.
+    pub holders: String,
+    /// The iceoryx2 error.
+    #[source]
+    pub source: Source,
 }
 
 /// Publishing or notifying failed.

@@ -91,8 +91,8 @@ pub use codes::{
     ExitKind, HealthState, PortState, ProcessRole, ProcessState, SafetyState, SetpointReason, SwapStage, UnknownCode,
 };
 pub use error::{
-    AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, ReceiveError, RpcError,
-    Source, WaitError,
+    AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, QosConflict,
+    ReceiveError, RpcError, Source, TypeConflict, WaitError,
 };
 pub use rpc::{ActivateClient, ActivateServer, IncomingActivation};
 pub use time::monotonic_ns;
