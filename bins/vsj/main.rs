@@ -13,6 +13,7 @@ mod fault;
 mod identify;
 mod model_cmd;
 mod record;
+mod replay;
 mod rig_check;
 mod setpoint;
 mod status;
@@ -61,6 +62,10 @@ enum Command {
     Status,
     /// Print the samples of one topic as they arrive, one line each.
     Echo(echo::EchoArgs),
+    /// Republish a recording at its recorded rate (or --speed) into an instance without
+    /// a rig (default: a new one, `replay`), for vsj dash, echo, status, iox2, Python.
+    /// Never the requests; refused where a vsj-io runs, and vsj-io refuses a replay.
+    Replay(replay::ReplayArgs),
     /// Inject a fault into the rig simulator: a failed sensor, the E-stop, a restart.
     Fault(fault::FaultArgs),
     /// Send one joint setpoint; says whether the inverter accepted it, and why not.
@@ -140,6 +145,7 @@ fn main() -> ExitCode {
         Command::Record(a) => instance(&cli.instance).and_then(|i| record::record(&rig, &i, &a, out)),
         Command::Status => instance(&cli.instance).and_then(|i| status::status(&i, out)),
         Command::Echo(a) => instance(&cli.instance).and_then(|i| echo::echo(&i, &a, out)),
+        Command::Replay(a) => replay::replay(cli.instance.as_deref(), &a, out),
         Command::Fault(a) => instance(&cli.instance).and_then(|i| fault::fault(&i, &a, out)),
         Command::Swap(a) => instance(&cli.instance).and_then(|i| swap::swap(&i, &a, out)),
         Command::Arm(a) => instance(&cli.instance).and_then(|i| arm::arm(&i, &a, out)),

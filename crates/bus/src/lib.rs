@@ -75,6 +75,7 @@ pub mod client;
 mod codes;
 pub mod controller;
 mod error;
+mod replay;
 mod rpc;
 mod time;
 mod topic;
@@ -82,7 +83,7 @@ mod types;
 pub mod wait;
 
 pub use admin::{NodeInfo, NodeLiveness, cleanup_dead_nodes, list_nodes, remove_instance_files};
-pub use any::{AnySample, AnySubscriber};
+pub use any::{AnyPublishError, AnyPublisher, AnySample, AnySubscriber};
 pub use bus::{
     Bus, Publisher, Subscriber, iceoryx2_config_path, iceoryx2_config_toml, request_shutdown, shutdown_requested,
     write_iceoryx2_config,
@@ -93,6 +94,10 @@ pub use codes::{
 pub use error::{
     AdminError, InstanceError, OpenError, ParseTopicError, PortError, PortKind, PublishError, QosConflict,
     ReceiveError, RpcError, Source, TypeConflict, WaitError,
+};
+pub use replay::{
+    IO_NODE, LiveReplay, REPLAY_NODE, live_nodes_named, live_replay, remove_replay_marker, replay_marker_path,
+    write_replay_marker,
 };
 pub use rpc::{ActivateClient, ActivateServer, IncomingActivation};
 pub use time::monotonic_ns;

@@ -21,6 +21,8 @@ const REOPEN_PERIOD: Duration = Duration::from_secs(3);
 const RETRY_PERIOD: Duration = Duration::from_secs(1);
 /// The dash's own health report period.
 const HEALTH_PERIOD: Duration = Duration::from_secs(1);
+/// How often the instance is checked for a replay (`vsj replay`).
+const REPLAY_CHECK_PERIOD: Duration = Duration::from_secs(1);
 
 /// All ports of one bus connection.
 struct Ports {
@@ -93,6 +95,8 @@ pub struct Feed {
     last_health: Option<Instant>,
     error: Option<String>,
     health: Health,
+    replay: Option<String>,
+    last_replay_check: Option<Instant>,
 }
 
 impl Feed {
@@ -109,6 +113,8 @@ impl Feed {
             last_health: None,
             error: None,
             health: Health::new(NODE_NAME, HealthState::Running),
+            replay: None,
+            last_replay_check: None,
         }
     }
 
@@ -147,6 +153,17 @@ impl Feed {
                 }
             }
         }
+        if self
+            .last_replay_check
+            .is_none_or(|t| now.duration_since(t) >= REPLAY_CHECK_PERIOD)
+        {
+            self.last_replay_check = Some(now);
+            self.replay = vsj_bus::live_replay(&self.instance)
+                .ok()
+                .flatten()
+                .map(|r| r.describe());
+        }
+        snap.replay.clone_from(&self.replay);
         snap.feed_error.clone_from(&self.error);
         snap.now_ns = monotonic_ns();
         snap.wall_ms = SystemTime::now()

@@ -186,6 +186,9 @@ pub fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
         Span::styled(format!(" {} ", app.config.instance), HEADER_STYLE),
         Span::styled(state, style),
     ];
+    if app.replay.is_some() {
+        spans.push(Span::styled(" REPLAY ", STALE_STYLE));
+    }
     if let Some(s) = app.sensor {
         spans.push(Span::styled(format!("  seq {}", s.seq), HEADER_STYLE));
     }
@@ -886,6 +889,9 @@ pub fn render_compact(app: &App, area: Rect, buf: &mut Buffer) {
         Span::raw(format!("{} ", app.config.instance)),
         state,
     ])];
+    if app.replay.is_some() {
+        lines.push(Line::from(Span::styled("REPLAY", WARN_STYLE)));
+    }
     if app.stale() {
         lines.push(Line::from(Span::styled(
             format!("stack not running - waiting for instance {}", app.config.instance),

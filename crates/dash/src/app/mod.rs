@@ -70,6 +70,8 @@ pub struct Snapshot {
     pub processes: Option<ProcessTable>,
     /// A problem of the feed itself (cannot open the bus, receive failed), if any.
     pub feed_error: Option<String>,
+    /// The instance is a replay (`vsj replay`): `replay of FILE (vsj replay, pid N)`.
+    pub replay: Option<String>,
 }
 
 /// What the dashboard is told at start.
@@ -173,6 +175,8 @@ pub struct App {
     pub events: VecDeque<LogEntry>,
     /// The latest feed problem, if any.
     pub feed_error: Option<String>,
+    /// The instance is a replay: what it replays ([`Snapshot::replay`]).
+    pub replay: Option<String>,
     /// Frames drawn (for the dash's own health report).
     pub frames: u64,
     /// Something changed since the last draw.
@@ -213,6 +217,7 @@ impl App {
             prompt: None,
             events: VecDeque::new(),
             feed_error: None,
+            replay: None,
             frames: 0,
             dirty: true,
             t0_ns: None,
@@ -263,6 +268,14 @@ impl App {
             self.dirty = true;
         }
 
+        if self.replay != snap.replay {
+            match &snap.replay {
+                Some(r) => self.log(Severity::Warn, format!("{r}: recorded data, no rig")),
+                None => self.log(Severity::Info, "the replay ended".to_owned()),
+            }
+            self.replay.clone_from(&snap.replay);
+            self.dirty = true;
+        }
         self.fold_processes(&snap);
         self.fold_health(&snap);
         self.fold_setpoints(&snap);

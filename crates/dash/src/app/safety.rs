@@ -33,7 +33,8 @@ impl App {
         self.io.and_then(|i| i.safety().ok())
     }
 
-    /// The line under the header: the arm question while it waits for `y`/`n`; else,
+    /// The line under the header: the arm question while it waits for `y`/`n`; else, in a
+    /// replay, `replay of FILE (vsj replay, pid N): recorded data, no rig`; else,
     /// when the motors wait for the operator, `motors off: press a to arm (E-stop
     /// released?)` (read-only: `run vsj arm`); else any other safety state than
     /// `normal`, with what it means. The rig's status bits follow by name.
@@ -44,6 +45,15 @@ impl App {
                 text: p.text().to_owned(),
                 severity: Severity::Warn,
                 question: true,
+            });
+        }
+        if let Some(r) = &self.replay {
+            // Recorded data: the recorded safety state's advice (arm the motors) does
+            // not apply; the header and the motors panel still show that state.
+            return Some(Banner {
+                text: format!("{r}: recorded data, no rig"),
+                severity: Severity::Warn,
+                question: false,
             });
         }
         let io = self.io?;

@@ -62,6 +62,10 @@ pub enum StatusError {
 pub struct StatusSnapshot {
     /// The instance.
     pub instance: String,
+    /// The instance is a replay of a recording (`vsj replay`): its samples are recorded
+    /// data, no rig runs. Left out of the JSON when not a replay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<Replay>,
     /// The live values (`sensors`, `io.rate_hz` and latencies, `loop`) are not current:
     /// no sensor frame for more than 100 ms, none yet, the port not connected, or
     /// vsj-io reporting no link.
@@ -89,6 +93,15 @@ pub struct StatusSnapshot {
     /// The control loop's health.
     #[serde(rename = "loop")]
     pub loop_: Option<LoopHealth>,
+}
+
+/// The replay an instance is ([`vsj_bus::live_replay`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct Replay {
+    /// The recording replayed (None if its marker could not be read).
+    pub file: Option<String>,
+    /// The `vsj replay` process.
+    pub pid: Option<u32>,
 }
 
 /// The setpoint the inverter holds, and its verdict on the last one it was sent.
@@ -370,7 +383,16 @@ pub fn snapshot(instance: &Instance) -> Result<StatusSnapshot, StatusError> {
         });
     }
     let has = |name: &str| nodes.iter().any(|n| n.name == name);
-    let (want_io, want_table, want_truth) = (has("vsj-io"), has(vsj_launch::LAUNCHER_NODE), has("vsj-rig-sim"));
+    let replay = if has(vsj_bus::REPLAY_NODE) {
+        vsj_bus::live_replay(instance).ok().flatten()
+    } else {
+        None
+    };
+    let (want_io, want_table, want_truth) = (
+        has(vsj_bus::IO_NODE) || replay.is_some(),
+        has(vsj_launch::LAUNCHER_NODE),
+        has("vsj-rig-sim"),
+    );
 
     let bus = Bus::open(instance, NODE_NAME)?;
     let sensors = bus.subscriber_with_buffer::<SensorSample>(1)?;
@@ -424,12 +446,12 @@ pub fn snapshot(instance: &Instance) -> Result<StatusSnapshot, StatusError> {
         stiffness: st,
         healths,
     };
-    Ok(StatusSnapshot::from_samples(
-        instance,
-        nodes,
-        samples,
-        vsj_bus::monotonic_ns(),
-    ))
+    let mut report = StatusSnapshot::from_samples(instance, nodes, samples, vsj_bus::monotonic_ns());
+    report.replay = replay.map(|r| Replay {
+        file: r.file,
+        pid: r.pid,
+    });
+    Ok(report)
 }
 
 impl StatusSnapshot {
@@ -460,6 +482,7 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64
     } = fresh;
     StatusSnapshot {
         instance: instance.to_string(),
+        replay: None,
         stale,
         stale_reason,
         last_frame_age_s,

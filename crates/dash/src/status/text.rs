@@ -32,6 +32,14 @@ impl StatusSnapshot {
             let _ = write!(o, "  (vsj up, pid {pid})");
         }
         o.push('\n');
+        if let Some(rp) = &r.replay {
+            let _ = writeln!(
+                o,
+                "replay      of {} (vsj replay, pid {}): recorded data, no rig",
+                rp.file.as_deref().unwrap_or("an unknown recording"),
+                rp.pid.map_or("?".to_owned(), |p| p.to_string())
+            );
+        }
 
         match &r.processes {
             None => {

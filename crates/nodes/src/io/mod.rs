@@ -75,6 +75,34 @@ pub enum IoError {
     /// The event waiter could not be created.
     #[error("cannot create the event waiter: {0}")]
     Wait(#[from] vsj_bus::WaitError),
+    /// The instance is a replay: its samples are recorded, and must never reach motors.
+    #[error(
+        "instance {instance} has a {replay}: vsj-io never shares an instance with a replay \
+         (stop the replay, or run the stack in another instance)"
+    )]
+    ReplayInInstance {
+        /// The instance.
+        instance: Instance,
+        /// The replay, described (`replay of FILE (vsj replay, pid N)`).
+        replay: String,
+    },
+}
+
+/// Refuses an instance with a live replay in it (docs/recording.md, "Replaying"). Called
+/// once vsj-io's own node exists, so a replay that starts at the same moment sees it.
+fn refuse_replay(instance: &Instance) -> Result<(), IoError> {
+    match vsj_bus::live_replay(instance) {
+        Ok(Some(replay)) => Err(IoError::ReplayInInstance {
+            instance: instance.clone(),
+            replay: replay.describe(),
+        }),
+        Ok(None) => Ok(()),
+        // The replay looks for vsj-io too, at its start and every second after.
+        Err(e) => {
+            tracing::warn!("cannot check instance {instance} for a replay: {e}");
+            Ok(())
+        }
+    }
 }
 
 /// Where the port is: a device path, or the simulator's pty link.
@@ -553,7 +581,8 @@ const IDLE_TICK: Duration = Duration::from_millis(20);
 
 /// Run vsj-io until SIGINT/SIGTERM.
 pub fn run(opts: IoOptions) -> Result<IoSummary, IoError> {
-    let bus = Bus::open(&opts.instance, "vsj-io")?;
+    let bus = Bus::open(&opts.instance, vsj_bus::IO_NODE)?;
+    refuse_replay(&opts.instance)?;
     let torque = bus.subscriber::<TorqueCommand>()?;
     let mut waiter = Waiter::new()?;
     waiter.watch(&torque)?;
