@@ -318,8 +318,11 @@ fn twenty_swaps_in_a_row_miss_no_cycle_and_do_not_move_the_joint() {
     // A broken hand-over holds at (nearly) every one of the 20; the noise of the swap
     // windows between the hand-overs, or of the windows without swaps if higher,
     // explains a few.
-    let allowed_at = allowed_at_switches(between, between_cycles, switches.len())
-        .max(allowed_at_switches(background.len(), quiet_cycles, switches.len()));
+    let allowed_at = allowed_at_switches(between, between_cycles, switches.len()).max(allowed_at_switches(
+        background.len(),
+        quiet_cycles,
+        switches.len(),
+    ));
     assert!(
         at_handovers.len() <= allowed_at,
         "held at a hand-over: {at_handovers:?} (the same run's noise explains {allowed_at})"
