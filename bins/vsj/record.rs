@@ -36,6 +36,9 @@ pub struct RecordArgs {
     /// zstd level of the chunks (1..=19; default: the mcap crate's).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=19), hide = true)]
     zstd_level: Option<u32>,
+    /// Close a chunk this often, s (what a SIGKILL can lose; default 1).
+    #[arg(long, value_name = "S", value_parser = crate::args::parse_finite, hide = true)]
+    chunk_s: Option<f64>,
 }
 
 /// The recorder's iceoryx2 node name.
@@ -46,8 +49,11 @@ pub const NODE_NAME: &str = "vsj-record";
 /// margin for a recorder the host does not schedule for a while.
 const DRAIN_PERIOD: Duration = Duration::from_millis(50);
 
-/// How often a chunk is closed (what a SIGKILL can lose) and the progress printed.
+/// How often a chunk is closed: what a SIGKILL can lose.
 const CHUNK_PERIOD: Duration = Duration::from_secs(1);
+
+/// How often the progress is printed.
+const PROGRESS_PERIOD: Duration = Duration::from_secs(1);
 
 /// Seq gaps of the sensor stream as the recorder saw it: samples it lost (its buffer
 /// overflowed) or that the stack never published. A seq that goes back is a new run
@@ -207,6 +213,11 @@ pub fn record(rig: &Path, instance: &Instance, args: &RecordArgs, out: Output) -
     {
         anyhow::bail!("--duration must be positive, got {d}");
     }
+    let chunk_period = match args.chunk_s {
+        None => CHUNK_PERIOD,
+        Some(s) if (0.01..=3600.0).contains(&s) => Duration::from_secs_f64(s),
+        Some(s) => anyhow::bail!("--chunk-s must be within 0.01..=3600, got {s}"),
+    };
     leave_the_loops_core();
     let bus = Bus::open(instance, NODE_NAME)?;
     // Every subscriber before the file: once the file exists (what `vsj up --record`
@@ -226,7 +237,7 @@ pub fn record(rig: &Path, instance: &Instance, args: &RecordArgs, out: Output) -
         .into_iter()
         .collect(),
     };
-    let mut writer = McapWriter::create_with_level(&args.file, &info, CHUNK_PERIOD, args.zstd_level)?;
+    let mut writer = McapWriter::create_with_level(&args.file, &info, chunk_period, args.zstd_level)?;
     info!(
         "recording {} topic(s) of instance {instance} to {}",
         topics.len(),
@@ -262,9 +273,11 @@ pub fn record(rig: &Path, instance: &Instance, args: &RecordArgs, out: Output) -
             *summary.topics.entry(sample.topic().as_str()).or_insert(0) += 1;
             writer.write(&sample, received)?;
         }
-        if last_chunk.elapsed() >= CHUNK_PERIOD {
+        if last_chunk.elapsed() >= chunk_period {
             writer.close_chunk()?;
             last_chunk = Instant::now();
+        }
+        if last_progress.0.elapsed() >= PROGRESS_PERIOD {
             let stats = writer.stats();
             summary.messages = stats.messages;
             summary.duration_s = started.elapsed().as_secs_f64();
