@@ -407,6 +407,10 @@ fn a_recording_replays_into_a_fresh_instance_and_never_beside_vsj_io() {
     let replay_err = std::fs::read_to_string(&err).unwrap_or_default();
     assert!(exit.success(), "{replay_err}");
     assert!(replay_err.contains("replaying"), "progress on stderr: {replay_err}");
+    assert!(
+        replay_err.contains(&vsj_bus::iceoryx2_config_path(&inst.0).display().to_string()),
+        "the iceoryx2 config for iox2 and Python: {replay_err}"
+    );
     drop(replay);
     drop(inst);
 

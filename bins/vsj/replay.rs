@@ -208,6 +208,8 @@ pub fn replay(instance_arg: Option<&str>, args: &ReplayArgs, out: Output) -> any
     let file = std::path::absolute(&args.file).unwrap_or_else(|_| args.file.clone());
     vsj_bus::write_replay_marker(&instance, &file)?;
     let _marker = MarkerGuard(instance.clone());
+    // For iox2 and Python clients, as `vsj up` writes it (docs/data.md).
+    let iox2_config = vsj_bus::write_iceoryx2_config(&instance)?;
 
     let mut publishers: BTreeMap<Topic, AnyPublisher> = BTreeMap::new();
     for &topic in scan.counts.keys() {
@@ -229,6 +231,7 @@ pub fn replay(instance_arg: Option<&str>, args: &ReplayArgs, out: Output) -> any
         if args.repeat { ", looped" } else { "" }
     );
     eprintln!("  watch it: vsj dash --instance {instance}   (vsj status / vsj echo sensors --instance {instance})");
+    eprintln!("  iceoryx2 config for iox2 and Python: {}", iox2_config.display());
 
     let mut result = ReplayOut {
         instance: instance.to_string(),

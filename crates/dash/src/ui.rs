@@ -967,3 +967,39 @@ fn ascii_for(c: char) -> &'static str {
         _ => "?",
     }
 }
+
+#[cfg(test)]
+mod replay_tests {
+    use super::*;
+    use crate::app::{AppConfig, Snapshot};
+    use vsj_bus::SensorSample;
+
+    #[test]
+    fn a_replay_says_so_in_the_header_the_banner_and_the_events() {
+        let mut app = App::new(AppConfig::default());
+        app.update(Snapshot {
+            now_ns: 1_000,
+            sensors: vec![SensorSample {
+                seq: 1,
+                host_rx_ns: 1_000,
+                ..SensorSample::default()
+            }],
+            replay: Some("replay of /tmp/run.mcap (vsj replay, pid 42)".to_owned()),
+            ..Snapshot::default()
+        });
+        for (w, h) in [(100, 30), (40, 12)] {
+            let mut buf = Buffer::empty(Rect::new(0, 0, w, h));
+            (&app).render(buf.area, &mut buf);
+            let screen: String = buf.content().iter().map(ratatui::buffer::Cell::symbol).collect();
+            assert!(screen.contains("REPLAY"), "{w}x{h}: {screen}");
+        }
+        let mut buf = Buffer::empty(Rect::new(0, 0, 100, 30));
+        (&app).render(buf.area, &mut buf);
+        let screen: String = buf.content().iter().map(ratatui::buffer::Cell::symbol).collect();
+        assert!(
+            screen.contains("replay of /tmp/run.mcap (vsj replay, pid 42): recorded data, no rig"),
+            "{screen}"
+        );
+        assert!(app.events.iter().any(|e| e.text.contains("replay of /tmp/run.mcap")));
+    }
+}
