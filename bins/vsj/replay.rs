@@ -83,7 +83,8 @@ struct ReplayOut {
     undecodable: u64,
     /// The recording's own time span (first to last replayed message), s.
     recording_span_s: f64,
-    /// The span of the republished stamps of the last pass (recording span / speed), s.
+    /// The span of the republished stamps of the last pass (recording span / speed, or
+    /// less if interrupted), s.
     replay_span_s: f64,
     /// Wall time the replay took, s.
     wall_s: f64,
@@ -253,10 +254,13 @@ pub fn replay(instance_arg: Option<&str>, args: &ReplayArgs, out: Output) -> any
     let mut next_tick = Instant::now() + TICK;
     let mut pass_start = vsj_bus::monotonic_ns();
     let mut warned: Vec<Topic> = Vec::new();
+    // The republished schedule of the current pass: first and last message, ns.
+    let mut first_target: Option<u64>;
+    let mut last_target: u64;
     'passes: loop {
         result.passes += 1;
-        let mut last_target = pass_start;
-        let mut first_target = None;
+        first_target = None;
+        last_target = pass_start;
         for m in rec.messages() {
             let Some(publisher) = publishers.get(&m.topic) else {
                 continue;
@@ -309,13 +313,13 @@ pub fn replay(instance_arg: Option<&str>, args: &ReplayArgs, out: Output) -> any
                 )?;
             }
         }
-        result.replay_span_s = last_target.saturating_sub(first_target.unwrap_or(last_target)) as f64 * 1e-9;
         if !args.repeat || bus.shutdown_requested() {
             result.interrupted = bus.shutdown_requested();
             break;
         }
         pass_start = last_target + LOOP_GAP_NS;
     }
+    result.replay_span_s = last_target.saturating_sub(first_target.unwrap_or(last_target)) as f64 * 1e-9;
     result.wall_s = t_wall.elapsed().as_secs_f64();
     if progress_in_place {
         eprintln!();
