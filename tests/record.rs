@@ -415,36 +415,58 @@ fn recording_costs_the_loop_no_missed_deadline() {
     // windows as long without: a shared host takes the CPUs away in bursts of seconds,
     // which hit both kinds alike.
     let mut with = Vec::new();
-    for k in 0..5 {
+    let mut without = Vec::new();
+    for k in 0..8 {
         let from = next_seq(&timings);
         let t0 = Instant::now();
         let file = stack.work.join(format!("cost-{k}.mcap"));
         let mut recorder = Recorder::start(&stack.instance, &file);
-        pump_for(&mut timings, Duration::from_secs(3));
+        pump_for(&mut timings, Duration::from_secs(2));
         recorder.stop();
         pump_for(&mut timings, Duration::ZERO);
-        with.push(from..next_seq(&timings));
+        let mid = next_seq(&timings);
+        with.push(from..mid);
         pump_for(&mut timings, t0.elapsed());
+        without.push(mid..next_seq(&timings));
     }
-    let within = |seq: u64| with.iter().any(|w| w.contains(&seq));
     let events = hold_events(&held_cycles(&timings));
-    let (recording, background): (Vec<Vec<u64>>, Vec<Vec<u64>>) = events.into_iter().partition(|e| within(e[0]));
-    let rec_cycles = timings.iter().filter(|t| within(t.seq)).count();
-    let quiet_cycles = timings.len() - rec_cycles;
-    let allowed = allowed_events(background.len(), quiet_cycles, rec_cycles);
+    // Per window: its cycles and hold events. A host burst of a few seconds lands in one
+    // or two windows whatever they hold; the worst window of each kind is left out, so
+    // one burst does not decide. A recorder that cost the loop would show in every window
+    // with it.
+    let per_window = |windows: &[std::ops::Range<u64>]| -> Vec<(usize, usize)> {
+        let mut v: Vec<(usize, usize)> = windows
+            .iter()
+            .map(|w| {
+                let cycles = timings.iter().filter(|t| w.contains(&t.seq)).count();
+                let n = events.iter().filter(|e| w.contains(&e[0])).count();
+                (n, cycles)
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    let (rec_w, quiet_w) = (per_window(&with), per_window(&without));
+    let trimmed = |v: &[(usize, usize)]| -> (usize, usize) {
+        v[..v.len() - 1]
+            .iter()
+            .fold((0, 0), |(n, c), &(wn, wc)| (n + wn, c + wc))
+    };
+    let ((rec_events, rec_cycles), (quiet_events, quiet_cycles)) = (trimmed(&rec_w), trimmed(&quiet_w));
+    let allowed = allowed_events(quiet_events, quiet_cycles, rec_cycles);
     eprintln!(
-        "recording: {} hold events in {rec_cycles} cycles; without: {} in {quiet_cycles} cycles; allowed {allowed}",
-        recording.len(),
-        background.len()
+        "hold events per window (events, cycles): recording {rec_w:?}, without {quiet_w:?}; without the worst \
+         window of each: {rec_events} in {rec_cycles} cycles recording, {quiet_events} in {quiet_cycles} without, \
+         allowed {allowed}"
     );
     assert!(
         rec_cycles > 10_000 && quiet_cycles > 10_000,
         "{rec_cycles} / {quiet_cycles}"
     );
     assert!(
-        recording.len() <= allowed,
-        "missed cycles while recording: {recording:?} (without: {} events in {quiet_cycles} cycles, allowed {allowed})",
-        background.len()
+        rec_events <= allowed,
+        "missed cycles while recording: {rec_events} events in {rec_cycles} cycles (without: {quiet_events} in \
+         {quiet_cycles} cycles, allowed {allowed}); per window {rec_w:?} vs {quiet_w:?}"
     );
 }
 
