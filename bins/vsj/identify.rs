@@ -40,9 +40,16 @@ pub struct ReleaseOptions {
 /// `vsj identify release`.
 #[derive(Debug, Args)]
 pub struct ReleaseArgs {
-    /// Commanded joint stiffness, N m/rad.
-    #[arg(long, value_parser = parse_finite)]
-    pub stiffness: f64,
+    /// Commanded joint stiffness, N m/rad. With --from: which release test of the
+    /// recording to analyse [default: the only one].
+    #[arg(long, value_parser = parse_finite, required_unless_present = "from")]
+    pub stiffness: Option<f64>,
+    /// Re-analyse a recorded release test (a `vsj record` MCAP file) instead of running
+    /// one: the same analysis and result as live; the rig parameters are the recording's
+    /// attached rig file unless --rig is given on the command line. Give the live run's
+    /// --record if it was not the default.
+    #[arg(long, value_name = "FILE")]
+    pub from: Option<PathBuf>,
     #[command(flatten)]
     pub release: ReleaseOptions,
     /// Output directory [default: ident-release-<UTC timestamp>].
@@ -143,8 +150,42 @@ impl From<&SweepArgs> for vsj_lab::SweepOptions {
     }
 }
 
+/// Whether `--rig` was given on the command line (not its default or `$VSJ_RIG`).
+fn rig_on_command_line() -> bool {
+    use clap::CommandFactory as _;
+    crate::Cli::command()
+        .try_get_matches_from(std::env::args_os())
+        .ok()
+        .and_then(|m| m.value_source("rig"))
+        == Some(clap::parser::ValueSource::CommandLine)
+}
+
+/// `vsj identify release --from FILE`: the release test in a recording, re-analysed by
+/// the same function as the live run.
+fn release_from(rig: &Path, from: &Path, a: &ReleaseArgs, out: Output) -> anyhow::Result<()> {
+    crate::export::quiet_mcap_panics();
+    let recording = vsj_record::Recording::open(from).context("--from")?;
+    let params = if rig_on_command_line() {
+        RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?
+    } else {
+        vsj_lab::offline::attached_rig(&recording)?
+    };
+    let dir = vsj_lab::output_dir(a.out.as_deref(), "release")?;
+    let (r, notes) =
+        vsj_lab::offline::release_from_recording(&recording, &params, a.stiffness, &(&a.release).into(), &dir)?;
+    for n in notes {
+        eprintln!("note: {n}");
+    }
+    out.emit(&r, || format!("{}\nwritten to {}\n", r.summary(), dir.display()))
+}
+
 /// Run an identification command.
 pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Output) -> anyhow::Result<()> {
+    if let IdentifyCommand::Release(a) = cmd
+        && let Some(from) = &a.from
+    {
+        return release_from(rig, from, a, out);
+    }
     let params = RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?;
     // An experiment takes part in the loop (it publishes each cycle's reference): keep
     // it off the loop's core, where vsj-io and the controller poll at real-time priority
@@ -166,9 +207,10 @@ pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Out
     };
     match cmd {
         IdentifyCommand::Release(a) => {
+            let stiffness = a.stiffness.context("--stiffness is required (unless --from)")?;
             let dir = vsj_lab::output_dir(a.out.as_deref(), "release")?;
             let r = run_safely(&mut lab, |lab| {
-                vsj_lab::release::release(lab, a.stiffness, &(&a.release).into(), &dir)
+                vsj_lab::release::release(lab, stiffness, &(&a.release).into(), &dir)
             })?;
             out.emit(&r, || format!("{}\nwritten to {}\n", r.summary(), dir.display()))
         }

@@ -15,6 +15,9 @@
 //! crate takes the records and writes each experiment's directory: `report.md`, the
 //! figures, the raw data as CSV and `result.json`.
 //!
+//! [`offline`] re-analyses a release test from a recording of the stack (`vsj identify
+//! release --from FILE`) with the same analysis as the live run.
+//!
 //! A sweep publishes the motor references itself (`setpoint_id` =
 //! `MotorReference::EXPERIMENT_SETPOINT_ID`): the inverter stands aside while such
 //! references arrive (see `docs/identification.md`).
@@ -22,6 +25,7 @@
 #![forbid(unsafe_code)]
 
 mod files;
+pub mod offline;
 mod progress;
 pub mod release;
 mod release_report;

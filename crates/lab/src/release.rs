@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use vsj_bus::SimTruth;
 use vsj_ident::release::{FreeResponseFit, JointParams, ReleaseDetector, detect_release, fit_free_response};
+use vsj_model::RigParams;
 
 use crate::LabError;
 use crate::files::{pct, write_json, write_text};
@@ -46,11 +47,36 @@ pub fn release(lab: &mut Lab, stiffness: f64, opts: &ReleaseOptions, dir: &Path)
 
 /// Writes a release test's files into `dir` (created if needed) and returns its result.
 pub(crate) fn write_release(lab: &Lab, run: &ReleaseRun, dir: &Path, title: &str) -> Result<ReleaseResult, LabError> {
+    let ctx = ReportContext {
+        instance: lab.instance.to_string(),
+        rig: &lab.rig,
+        from: None,
+    };
+    write_release_in(&ctx, run, dir, title)
+}
+
+/// Where a release test's data came from, for its report.
+pub(crate) struct ReportContext<'a> {
+    /// The instance it ran in.
+    pub(crate) instance: String,
+    /// The rig parameters of the analysis.
+    pub(crate) rig: &'a RigParams,
+    /// The recording it was re-analysed from (`vsj identify release --from`).
+    pub(crate) from: Option<&'a Path>,
+}
+
+/// As [`write_release`], for any source of the data.
+pub(crate) fn write_release_in(
+    ctx: &ReportContext<'_>,
+    run: &ReleaseRun,
+    dir: &Path,
+    title: &str,
+) -> Result<ReleaseResult, LabError> {
     std::fs::create_dir_all(dir).map_err(LabError::file(dir))?;
     crate::release_report::write_release_files(run, dir, title)?;
     write_text(
         &dir.join("report.md"),
-        &crate::release_report::release_report(run, lab, dir),
+        &crate::release_report::release_report(run, ctx, dir),
     )?;
     let result = run.result(dir);
     write_json(&dir.join("result.json"), &result)?;
@@ -199,16 +225,16 @@ pub(crate) fn run_release(
     } else {
         hand_release(lab, opts.deflect, &mut rec, progress)?
     };
-    // Record the free response.
-    let t_rel = rec
-        .sensors
-        .iter()
-        .find(|s| s.seq >= release_seq)
-        .map_or(lab.last.rig_time_us, |s| s.rig_time_us);
+    // Record the free response: `record_s` from the first sample of the free response
+    // (the release sample may arrive after the truth that marks it).
+    let mut t_rel: Option<u64> = None;
     loop {
         let b = lab.step()?;
         rec.push(&b, lab.tau_e);
-        let t = (lab.last.rig_time_us.saturating_sub(t_rel)) as f64 * 1e-6;
+        if t_rel.is_none() {
+            t_rel = rec.sensors.iter().find(|s| s.seq >= release_seq).map(|s| s.rig_time_us);
+        }
+        let t = t_rel.map_or(0.0, |t_rel| (lab.last.rig_time_us.saturating_sub(t_rel)) as f64 * 1e-6);
         progress.set(
             0.55 + 0.45 * t / opts.record_s,
             &format!("recording the free response {t:.1} s"),
@@ -217,23 +243,79 @@ pub(crate) fn run_release(
             break;
         }
     }
+    // The simulator's truth of every recorded frame (vsj-io and the simulator publish
+    // independently: the last truths may come after the last sensor samples), so that
+    // the truth over the window is the same as a recording's.
+    if lab.sim {
+        let last = rec.sensors.last().map_or(0, |s| s.seq);
+        for _ in 0..50 {
+            if rec.truths.last().is_some_and(|t| t.seq >= last) {
+                break;
+            }
+            let b = lab.step_once(std::time::Duration::from_millis(10))?;
+            rec.truths.extend_from_slice(&b.truths);
+        }
+    }
+    let run = analyse_release(
+        rec,
+        &ReleaseWindow {
+            release_seq,
+            commanded: k,
+            record_s: opts.record_s,
+        },
+        lab.rig.link.inertia_kg_m2,
+        lab.sim,
+    )?;
+    progress.set(1.0, "done");
+    Ok(run)
+}
+
+/// Where the free response of a release test is in its samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ReleaseWindow {
+    /// Sensor seq of the first sample of the free response.
+    pub(crate) release_seq: u64,
+    /// The commanded stiffness, N m/rad.
+    pub(crate) commanded: f64,
+    /// Length of the free response fitted, s.
+    pub(crate) record_s: f64,
+}
+
+/// The analysis of a release test, the same for the live experiment and a recording of
+/// it (`vsj identify release --from`): the free response is every sample from the first
+/// with seq `release_seq` to `record_s` of rig time after it; eq. (19) is fitted to it
+/// and eq. (21) gives `k_j`, `b_j` with the joint inertia `inertia` (kg m^2); the
+/// simulator's truth is averaged over the same samples' seqs.
+///
+/// # Errors
+/// No sample of the free response, or a failed fit.
+pub(crate) fn analyse_release(
+    rec: Recording,
+    w: &ReleaseWindow,
+    inertia: f64,
+    simulator: bool,
+) -> Result<ReleaseRun, LabError> {
     let start = rec
         .sensors
         .iter()
-        .position(|s| s.seq >= release_seq)
+        .position(|s| s.seq >= w.release_seq)
         .ok_or(LabError::SamplesStopped)?;
+    let t_rel = rec.sensors[start].rig_time_us;
     let end = rec
         .sensors
         .iter()
-        .rposition(|s| s.rig_time_us <= t_rel + (opts.record_s * 1e6) as u64)
+        .rposition(|s| s.rig_time_us <= t_rel + (w.record_s * 1e6) as u64)
         .map_or(rec.sensors.len(), |i| i + 1);
+    if end <= start {
+        return Err(LabError::SamplesStopped);
+    }
     let t: Vec<f64> = rec.sensors[start..end]
         .iter()
-        .map(|s| (s.rig_time_us - t_rel) as f64 * 1e-6)
+        .map(|s| (s.rig_time_us.saturating_sub(t_rel)) as f64 * 1e-6)
         .collect();
     let theta: Vec<f64> = rec.sensors[start..end].iter().map(|s| s.theta_j).collect();
     let fit = fit_free_response(&t, &theta).map_err(LabError::ident("fitting the free response"))?;
-    let params = fit.joint(lab.rig.link.inertia_kg_m2);
+    let params = fit.joint(inertia);
     let (first_seq, last_seq) = (rec.sensors[start].seq, rec.sensors[end - 1].seq);
     let window: Vec<&SimTruth> = rec
         .truths
@@ -244,9 +326,8 @@ pub(crate) fn run_release(
         (!window.is_empty()).then(|| window.iter().map(|t| f(t)).sum::<f64>() / window.len() as f64)
     };
     let (truth_k, truth_b) = (mean(|t| t.stiffness), mean(|t| t.damping));
-    progress.set(1.0, "done");
     Ok(ReleaseRun {
-        commanded: k,
+        commanded: w.commanded,
         deflection: rec.sensors[start].theta_j,
         start,
         end,
@@ -255,7 +336,7 @@ pub(crate) fn run_release(
         params,
         truth_k,
         truth_b,
-        simulator: lab.sim,
+        simulator,
     })
 }
 
@@ -322,18 +403,20 @@ fn sim_deflect_and_release(
     }
     // The release: the torque goes to zero at once.
     let seq_before = lab.last.seq;
+    // Truths of frames after `seq_before` may have arrived already (the simulator
+    // publishes a frame's truth before vsj-io its sensor sample); they still have torque.
+    let truths_before = rec.truths.len().saturating_sub(64);
     lab.set_torque(0.0)?;
     loop {
         let b = lab.step()?;
         rec.push(&b, 0.0);
         // The simulator applies the new torque at a frame and reports it in that frame's
-        // truth; that frame's sensor sample is the first of the free response.
-        if let Some(t) = rec
-            .truths
+        // truth; that frame's sensor sample is the first of the free response. Every
+        // truth since the command is searched: after a stall of the host one wake-up can
+        // bring many, and the first with zero torque is the release (the recording's
+        // mark, `vsj identify release --from`).
+        if let Some(t) = rec.truths[truths_before..]
             .iter()
-            .rev()
-            .take(64)
-            .rev()
             .find(|t| t.seq > seq_before && t.tau_e == 0.0)
         {
             return Ok(t.seq);

@@ -8,8 +8,7 @@ use vsj_ident::table::Table;
 
 use crate::LabError;
 use crate::files::{command_line, pct, timestamp, where_run, write_table};
-use crate::release::ReleaseRun;
-use crate::session::Lab;
+use crate::release::{ReleaseRun, ReportContext};
 
 /// `release.png` (from 0.1 s before the release) and `release.csv` (every recorded sample).
 pub(crate) fn write_release_files(run: &ReleaseRun, dir: &Path, title: &str) -> Result<(), LabError> {
@@ -129,10 +128,16 @@ pub(crate) fn release_quality_md(run: &ReleaseRun) -> String {
 }
 
 /// The report of one release test, `report.md`.
-pub(crate) fn release_report(run: &ReleaseRun, lab: &Lab, dir: &Path) -> String {
+pub(crate) fn release_report(run: &ReleaseRun, ctx: &ReportContext<'_>, dir: &Path) -> String {
+    let from = ctx.from.map_or(String::new(), |f| {
+        format!(
+            " Re-analysed from the recording `{}` (the samples the live experiment saw, the same analysis).",
+            f.display()
+        )
+    });
     format!(
         "# Release test at {k} N m/rad\n\n\
-         Command: `{cmd}` — instance `{inst}`, rig `{rig}` ({desc}), {where_}, {ts} UTC.\n\n\
+         Command: `{cmd}` — instance `{inst}`, rig `{rig}` ({desc}), {where_}, {ts} UTC.{from}\n\n\
          Procedure (paper sec. V): the joint is held at θ_j = 0 with the commanded stiffness; {how}; \
          the free response is recorded at 1 kHz from the vsj-io sensor samples and eq. (19), \
          J θ'' + b θ' + k θ = 0 about an equilibrium offset, is fitted to it; eq. (21) gives \
@@ -143,9 +148,9 @@ pub(crate) fn release_report(run: &ReleaseRun, lab: &Lab, dir: &Path) -> String 
          marks the fitted samples), `result.json` (the numbers, SI). Directory: `{dir}`.\n",
         k = run.commanded,
         cmd = command_line(),
-        inst = lab.instance,
-        rig = lab.rig.name,
-        desc = lab.rig.description,
+        inst = ctx.instance,
+        rig = ctx.rig.name,
+        desc = ctx.rig.description,
         where_ = where_run(run.simulator),
         ts = timestamp(),
         how = if run.simulator {

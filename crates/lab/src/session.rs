@@ -241,11 +241,16 @@ impl Lab {
         Ok(b)
     }
 
-    /// Waits for the next sensor samples; fails if none come for 2 s.
+    /// Waits for the next sensor samples; fails if none come for 2 s. The truths of
+    /// wake-ups without sensor samples are kept for the batch (the simulator publishes a
+    /// frame's truth before vsj-io its sensor sample).
     pub(crate) fn step(&mut self) -> Result<Batch, LabError> {
+        let mut truths = Vec::new();
         loop {
-            let b = self.step_once(Duration::from_millis(100))?;
+            let mut b = self.step_once(Duration::from_millis(100))?;
+            truths.append(&mut b.truths);
             if !b.sensors.is_empty() {
+                b.truths = truths;
                 return Ok(b);
             }
             if self.last_rx.elapsed() > Duration::from_secs(2) {
