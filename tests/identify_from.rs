@@ -133,6 +133,14 @@ fn a_recorded_release_test_reanalysed_gives_the_live_result() {
         String::from_utf8_lossy(&out.stderr)
     );
     let live: Value = serde_json::from_slice(&out.stdout).expect("one JSON object on stdout");
+    // The claim is agreement; a loaded host can spoil the live release itself (the loop
+    // missing deadlines), which then shows here and in the live test, tests/identify.rs.
+    if num(&live, "r_squared") < 0.999 {
+        eprintln!(
+            "note: the live release itself is poor (R^2 {}): {live}",
+            num(&live, "r_squared")
+        );
+    }
     let rec_out = recorder.stop();
     assert!(
         rec_out.status.success(),
