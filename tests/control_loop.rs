@@ -229,7 +229,9 @@ fn the_dyneema_rig_is_a_rig_file_change_with_its_own_gains() {
         .filter(|s| s.rig_time_us > t0 + 2_000_000 && s.rig_time_us <= t0 + 3_000_000 && !near_hold(s.seq))
         .map(|s| s.torque_a)
         .collect();
-    assert!(last.len() > 900, "{} controlled cycles in the last second", last.len());
+    // Enough controlled cycles to judge the spread by: on a loaded host, the cycles
+    // around held ones (judged below) can take a tenth of the second (CI: 894 left).
+    assert!(last.len() > 500, "{} controlled cycles in the last second", last.len());
     let mean = last.iter().sum::<f64>() / last.len() as f64;
     let spread = last.iter().map(|x| (x - mean).abs()).fold(0.0, f64::max);
     assert!(spread < 0.005, "motor A torque varies by {spread} N m while holding");
