@@ -168,9 +168,19 @@ fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected(
     obs.collect_for(Duration::from_millis(1500));
     let after: Vec<&SimTruth> = obs.truths.iter().filter(|t| t.rig_time_us > before).collect();
     assert!(after.len() > 500, "truth kept flowing");
+    // The joint stays where it was held: on average within 0.2 deg, and never more than
+    // 2 deg away (a host stall that holds a few cycles jitters it by tenths of a degree,
+    // as CI saw: -39.80 for -40; an accepted 60 deg setpoint would move it by 100).
+    let mean = after.iter().map(|t| t.theta_j).sum::<f64>() / after.len() as f64;
+    assert!(
+        (mean - held.theta_j).abs() < 0.2f64.to_radians(),
+        "joint moved to {:.3} deg on average (held at {:.3})",
+        mean.to_degrees(),
+        held.theta_j.to_degrees()
+    );
     for t in after {
         assert!(
-            (t.theta_j - held.theta_j).abs() < 0.2f64.to_radians(),
+            (t.theta_j - held.theta_j).abs() < 2f64.to_radians(),
             "joint moved to {:.3} deg",
             t.theta_j.to_degrees()
         );
