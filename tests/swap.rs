@@ -109,13 +109,24 @@ fn held_stack(tag: &str, deg: f64, k: f64) -> (Stack, Recorder) {
         rec.truths.last().filter(|t| t.motors_enabled == 3).map(|_| ())
     });
     setpoint(&stack, deg, k);
-    rec.pump_for(Duration::from_secs(3));
-    let t = rec.truths.last().copied().expect("truth");
-    assert!(
-        (t.theta_j.to_degrees() - deg).abs() < 0.5,
-        "settled at {:.2} deg",
-        t.theta_j.to_degrees()
-    );
+    // Settled: within 0.5 deg for a whole half second. It takes about 2 s; a host that
+    // steals the CPUs in bursts (CI: the joint at -10.7 deg 3 s after a setpoint of 20)
+    // can knock the loop off for a while, and the swaps are judged from a settled joint.
+    let t0 = Instant::now();
+    loop {
+        rec.clear();
+        rec.pump_for(Duration::from_millis(500));
+        let settled = !rec.truths.is_empty() && rec.truths.iter().all(|t| (t.theta_j.to_degrees() - deg).abs() < 0.5);
+        if settled {
+            break;
+        }
+        let t = rec.truths.last().copied().expect("truth");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "not settled 30 s after the setpoint: at {:.2} deg",
+            t.theta_j.to_degrees()
+        );
+    }
     (stack, rec)
 }
 
