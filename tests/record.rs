@@ -15,6 +15,7 @@ use vsj_launch::{Signal, send_signal};
 use vsj_record::Recording;
 
 mod common;
+use common::timing::*;
 use common::*;
 
 /// `vsj record FILE` on an instance, in its own process group, killed on drop.
@@ -337,49 +338,6 @@ fn a_recorder_killed_with_sigkill_leaves_a_file_readable_to_its_last_chunk() {
 
 // ---- Judging the loop's missed cycles against the same run's background (as
 // tests/swap.rs's twenty-swaps test does).
-
-fn held_cycles(timings: &[CycleTiming]) -> Vec<u64> {
-    timings
-        .iter()
-        .filter(|c| c.missed != 0 || c.hold != 0)
-        .map(|c| c.seq)
-        .collect()
-}
-
-/// Held cycles at most this many cycles apart are one event (a host stall of 9 ms holds
-/// 9 cycles in a row: one thing that happened to the loop).
-const EVENT_GAP: u64 = 3;
-
-fn hold_events(held: &[u64]) -> Vec<Vec<u64>> {
-    let mut events: Vec<Vec<u64>> = Vec::new();
-    for &h in held {
-        match events.last_mut() {
-            Some(e) if e.last().is_some_and(|&l| h <= l + EVENT_GAP) => e.push(h),
-            _ => events.push(vec![h]),
-        }
-    }
-    events
-}
-
-/// How many events the machine's own noise explains in `cycles` cycles, from
-/// `background` events in `background_cycles`: the count a Poisson process at the
-/// background's 95 % upper rate exceeds with a probability below 0.5 %.
-fn allowed_events(background: usize, background_cycles: usize, cycles: usize) -> usize {
-    let n = background as f64;
-    let rate = (n + 3.0 + 2.0 * n.sqrt()) / background_cycles.max(1) as f64;
-    poisson_quantile_995(rate * cycles as f64)
-}
-
-/// The smallest `k` with P(X > k) < 0.5 % for X ~ Poisson(`lambda`).
-fn poisson_quantile_995(lambda: f64) -> usize {
-    let (mut k, mut term, mut cdf) = (0usize, (-lambda).exp(), (-lambda).exp());
-    while 1.0 - cdf >= 0.005 && k < 100_000 {
-        k += 1;
-        term *= lambda / k as f64;
-        cdf += term;
-    }
-    k
-}
 
 #[test]
 fn the_background_allowance_is_poisson() {

@@ -11,6 +11,7 @@ use vsj_bus::{Bus, CycleTiming, NodeLiveness, SimTruth};
 use vsj_launch::{Signal, send_signal};
 
 mod common;
+use common::timing::*;
 use common::*;
 
 /// The bus streams a test needs, recorded as they come.
@@ -155,33 +156,6 @@ fn a_host_stall_is_one_hold_event() {
     assert_eq!(poisson_quantile_995(0.0), 0);
 }
 
-fn held_cycles(timings: &[CycleTiming]) -> Vec<u64> {
-    timings
-        .iter()
-        .filter(|c| c.missed != 0 || c.hold != 0)
-        .map(|c| c.seq)
-        .collect()
-}
-
-/// Held cycles grouped into events: cycles at most [`EVENT_GAP`] apart are one event. A
-/// host that takes the CPUs away for 9 ms (this kind of VM does, a few times a minute:
-/// `vsj check` measures it) holds 9 cycles in a row; that is one thing that happened to
-/// the loop, and the swaps are judged by how many such things happen, not by how long
-/// the host kept the CPU.
-fn hold_events(held: &[u64]) -> Vec<Vec<u64>> {
-    let mut events: Vec<Vec<u64>> = Vec::new();
-    for &h in held {
-        match events.last_mut() {
-            Some(e) if e.last().is_some_and(|&l| h <= l + EVENT_GAP) => e.push(h),
-            _ => events.push(vec![h]),
-        }
-    }
-    events
-}
-
-/// Held cycles this close (in cycles) belong to one event.
-const EVENT_GAP: u64 = 3;
-
 /// The longest run of held cycles (in cycles) that a host stall explains without the
 /// loop having lost its controller: 20 ms, or the longest the same run's background shows
 /// if that is longer. A controller lost for good holds until it is back (hundreds of ms).
@@ -195,31 +169,6 @@ fn event_span(event: &[u64]) -> u64 {
         (Some(a), Some(b)) => b - a + 1,
         _ => 0,
     }
-}
-
-/// How many hold events the machine's own noise explains in `cycles` cycles, from a
-/// swap-free run of `background_cycles` with `background` events: the count that a
-/// Poisson process at the background's 95 % upper rate (`n + 3 + 2 sqrt(n)` events,
-/// slightly above the exact bound) exceeds with a probability below 0.5 %. A shared
-/// machine misses a deadline now and then (here: none in 60 000 cycles when quiet, a few
-/// per 10^4 when loaded) whatever the stack does; the swaps must not add to that. What a
-/// swap itself could cause, a gap at the hand-over, is checked cycle by cycle
-/// ([`events_at_switches`]).
-fn allowed_events(background: usize, background_cycles: usize, cycles: usize) -> usize {
-    let n = background as f64;
-    let rate = (n + 3.0 + 2.0 * n.sqrt()) / background_cycles.max(1) as f64;
-    poisson_quantile_995(rate * cycles as f64)
-}
-
-/// The smallest `k` with P(X > k) < 0.5 % for X ~ Poisson(`lambda`).
-fn poisson_quantile_995(lambda: f64) -> usize {
-    let (mut k, mut term, mut cdf) = (0usize, (-lambda).exp(), (-lambda).exp());
-    while 1.0 - cdf >= 0.005 && k < 100_000 {
-        k += 1;
-        term *= lambda / k as f64;
-        cdf += term;
-    }
-    k
 }
 
 /// Hold events with a held cycle within two cycles of a hand-over (`switches`: the first

@@ -11,6 +11,8 @@ use serde_json::Value;
 use vsj_bus::Instance;
 use vsj_launch::{Signal, is_alive, send_signal};
 
+pub mod timing;
+
 pub const VSJ: &str = env!("CARGO_BIN_EXE_vsj");
 
 pub fn config(name: &str) -> PathBuf {
