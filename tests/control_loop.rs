@@ -96,7 +96,7 @@ fn setpoint(stack: &Stack, deg: f64, k: f64) -> std::process::Output {
 
 #[test]
 fn setpoints_reach_the_angle_and_the_stiffness_and_infeasible_ones_are_rejected() {
-    let mut stack = Stack::start("loop", &config("launch.toml"));
+    let mut stack = Stack::start("loop", &lockstep_launch());
     let long = Duration::from_secs(60);
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
@@ -198,7 +198,7 @@ fn the_dyneema_rig_is_a_rig_file_change_with_its_own_gains() {
     // rig's floor, so the inverter starts at the nearest feasible stiffness instead.
     let instance = vsj_bus::Instance::unique("dyneema");
     let rig = config("rig-dyneema.toml");
-    let mut stack = Stack::start_on_rig(instance, &config("launch.toml"), &rig);
+    let mut stack = Stack::start_on_rig(instance, &lockstep_launch(), &rig);
     let long = Duration::from_secs(60);
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],

@@ -36,7 +36,7 @@ fn a_release_test_identifies_the_simulators_stiffness_and_damping() {
     assert!(noise > 0.0, "the test is meant to run with sensor noise on");
 
     let t_start = Instant::now();
-    let mut stack = Stack::start("ident", &config("launch.toml"));
+    let mut stack = Stack::start("ident", &lockstep_launch());
     let long = Duration::from_secs(60);
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
@@ -158,7 +158,7 @@ fn a_release_test_identifies_the_simulators_stiffness_and_damping() {
 #[test]
 fn sweeps_find_the_motor_loop_cutoff_and_the_joint_matches_eq18() {
     let _one = ONE_STACK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    let mut stack = Stack::start("identsw", &config("launch.toml"));
+    let mut stack = Stack::start("identsw", &lockstep_launch());
     let long = Duration::from_secs(90);
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],

@@ -93,7 +93,7 @@ fn assert_same_result(live: &Value, offline: &Value) {
 
 #[test]
 fn a_recorded_release_test_reanalysed_gives_the_live_result() {
-    let mut stack = Stack::start("identfrom", &config("launch.toml"));
+    let mut stack = Stack::start("identfrom", &lockstep_launch());
     let long = Duration::from_secs(60);
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],

@@ -46,6 +46,13 @@ struct Cli {
     /// holds about 450).
     #[arg(long, value_name = "N", default_value_t = 0)]
     buffer_frames_without_host: u64,
+    /// Lockstep with the host: before each frame, wait up to MS milliseconds for the
+    /// answer to the previous one, with rig time paused, so a loaded host slows the
+    /// simulation instead of leaving the motors unanswered (for tests on shared machines;
+    /// a rig runs free, as this does by default). Without a value, 100 ms.
+    #[arg(long, value_name = "MS", num_args = 0..=1, default_missing_value = "100",
+          value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    lockstep: Option<u64>,
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -81,6 +88,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     opts.corrupt_probability = cli.corrupt_probability;
     opts.wait = vsj_bus::WaitPolicy::from_env()?;
     opts.buffer_frames_without_host = cli.buffer_frames_without_host;
+    opts.lockstep = cli.lockstep.map(std::time::Duration::from_millis);
     let summary = rig_sim::run(opts)?;
     tracing::info!("stopped: {summary}");
     Ok(())

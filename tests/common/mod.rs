@@ -292,3 +292,20 @@ pub fn launch_with_sim_args(dir: &Path, extra: &[&str]) -> PathBuf {
     std::fs::write(&path, replaced).expect("write launch file");
     path
 }
+
+/// The shipped launch file with the simulator in lockstep (`vsj-rig-sim --lockstep`):
+/// rig time waits for the host, so a host stall slows the simulation instead of
+/// leaving the motors on their last torque until the watchdog trips. For the tests that
+/// judge what the controller, the inverter or an experiment does; the tests of the
+/// rig boundary's timing (safety, io_faults, rig_clock) keep the free-running rig.
+/// Written once per test binary under cargo's target tmp directory (cargo runs the
+/// test binaries one after the other, and every one writes the same text).
+pub fn lockstep_launch() -> PathBuf {
+    static PATH: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PATH.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("lockstep");
+        std::fs::create_dir_all(&dir).expect("lockstep launch dir");
+        launch_with_sim_args(&dir, &["--lockstep"])
+    })
+    .clone()
+}

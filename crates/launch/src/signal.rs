@@ -14,6 +14,10 @@ pub enum Signal {
     Term,
     /// SIGKILL: stop now.
     Kill,
+    /// SIGSTOP: freeze (tests use it to stand in for a stalled host).
+    Stop,
+    /// SIGCONT: resume a frozen process.
+    Cont,
 }
 
 impl Signal {
@@ -22,6 +26,8 @@ impl Signal {
             Signal::Int => libc::SIGINT,
             Signal::Term => libc::SIGTERM,
             Signal::Kill => libc::SIGKILL,
+            Signal::Stop => libc::SIGSTOP,
+            Signal::Cont => libc::SIGCONT,
         }
     }
 }

@@ -46,8 +46,8 @@ use std::io::{ErrorKind, Write};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use vsj_bus::HealthState;
@@ -73,10 +73,12 @@ pub const WRITE_TIMEOUT: Duration = Duration::from_millis(2);
 
 mod faults;
 mod link;
+mod lockstep;
 mod reader;
 mod sim_loop;
 
 use link::LinkGuard;
+use lockstep::{Gate, Lockstep};
 use reader::{ReaderCtx, RxEvent};
 use sim_loop::{RigClock, SimLoop, Timing};
 pub use sim_loop::{corrupt_one_data_byte, line_time_us};
@@ -111,6 +113,10 @@ pub struct RigSimOptions {
     /// Frames written into the pty before the first host opens it (default 0: none), so
     /// that they wait in the host's input when it connects.
     pub buffer_frames_without_host: u64,
+    /// Lockstep with the host ([`lockstep`]): before each frame, wait up to this long for
+    /// the answer to the previous one, with rig time paused. `None` (the default): free-
+    /// running, as a rig.
+    pub lockstep: Option<Duration>,
 }
 
 impl RigSimOptions {
@@ -125,6 +131,7 @@ impl RigSimOptions {
             corrupt_probability: None,
             wait: WaitPolicy::default(),
             buffer_frames_without_host: 0,
+            lockstep: None,
         }
     }
 }
@@ -183,6 +190,12 @@ pub struct RigSimSummary {
     pub max_motion_after_fault_b_rad: f64,
     /// Simulated time at the end, us (since the simulator started: across rig restarts).
     pub rig_time_us: u64,
+    /// Lockstep: times rig time was paused for the host or for this process.
+    pub lockstep_pauses: u64,
+    /// Lockstep: host time rig time spent paused, us.
+    pub lockstep_paused_us: u64,
+    /// Lockstep: frames the host did not answer within the timeout (then free-running).
+    pub lockstep_timeouts: u64,
 }
 
 impl fmt::Display for RigSimSummary {
@@ -192,7 +205,8 @@ impl fmt::Display for RigSimSummary {
             "{:.3} s: {} frames sampled, {} sent, {} dropped, {} without host, {} late, {} overruns, \
              {} corrupted, {} buffered before the first host; {} commands received ({} refused, {} out of \
              order), stale_enables {}, {} rx errors, {} echoes ignored; {} host connects; {} faults injected \
-             ({} restarts); peak |torque| A {:.3} B {:.3} N m; max |motor motion| after a fault A {:.3} B {:.3} rad",
+             ({} restarts); peak |torque| A {:.3} B {:.3} N m; max |motor motion| after a fault A {:.3} B {:.3} rad; \
+             lockstep: {} pauses ({:.3} s), {} timeouts",
             self.rig_time_us as f64 * 1e-6,
             self.frames_sampled,
             self.frames_sent,
@@ -215,6 +229,9 @@ impl fmt::Display for RigSimSummary {
             self.peak_torque_b_nm,
             self.max_motion_after_fault_a_rad,
             self.max_motion_after_fault_b_rad,
+            self.lockstep_pauses,
+            self.lockstep_paused_us as f64 * 1e-6,
+            self.lockstep_timeouts,
         )
     }
 }
@@ -299,6 +316,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         corrupt_probability,
         wait,
         buffer_frames_without_host,
+        lockstep,
     } = opts;
     if let Some(p) = corrupt_probability {
         if !(0.0..=1.0).contains(&p) {
@@ -385,7 +403,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     let reader = {
         let ctx = ReaderCtx {
             port: reader_port,
-            clock,
+            clock: clock.clone(),
             events: tx,
             host: Arc::clone(&host),
             stop: Arc::clone(&stop),
@@ -413,8 +431,15 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         faults: faults::FaultIntake::default(),
         next_fault_poll_us: 0,
         window: None,
+        lockstep: lockstep.map(Lockstep::new),
         summary: RigSimSummary::default(),
     };
+    if let Some(timeout) = lockstep {
+        info!(
+            "lockstep: each frame waits up to {} ms for the host's answer to the previous one, rig time paused",
+            timeout.as_millis()
+        );
+    }
     if buffer_frames_without_host > 0 {
         info!("writing up to {buffer_frames_without_host} frames into the pty before a host opens it");
     }

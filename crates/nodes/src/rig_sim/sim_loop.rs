@@ -4,27 +4,38 @@
 #[allow(clippy::wildcard_imports)]
 use super::*;
 
-/// Microseconds since start on the monotonic clock: the rig's clock.
-#[derive(Debug, Clone, Copy)]
+/// Microseconds since start on the monotonic clock, less the time paused: the rig's
+/// clock. Shared by the main and the reader thread (clones see the same origin).
+#[derive(Debug, Clone)]
 pub(super) struct RigClock {
-    /// `monotonic_ns()` at rig time 0.
-    pub(super) origin_ns: u64,
+    /// `monotonic_ns()` at rig time 0, moved later by every pause (lockstep).
+    origin_ns: Arc<AtomicU64>,
 }
 
 impl RigClock {
     pub(super) fn start() -> RigClock {
         RigClock {
-            origin_ns: monotonic_ns(),
+            origin_ns: Arc::new(AtomicU64::new(monotonic_ns())),
         }
     }
 
-    pub(super) fn now_us(self) -> u64 {
-        monotonic_ns().saturating_sub(self.origin_ns) / 1_000
+    fn origin(&self) -> u64 {
+        self.origin_ns.load(Ordering::Acquire)
+    }
+
+    pub(super) fn now_us(&self) -> u64 {
+        monotonic_ns().saturating_sub(self.origin()) / 1_000
     }
 
     /// The host time (`monotonic_ns()`) of rig time `t_us`.
-    pub(super) fn host_ns(self, t_us: u64) -> u64 {
-        self.origin_ns.saturating_add(t_us.saturating_mul(1_000))
+    pub(super) fn host_ns(&self, t_us: u64) -> u64 {
+        self.origin().saturating_add(t_us.saturating_mul(1_000))
+    }
+
+    /// Stops rig time for `ns` of host time that has passed: rig time goes on from where
+    /// it was `ns` ago (lockstep only; the free-running rig never pauses).
+    pub(super) fn pause(&self, ns: u64) {
+        self.origin_ns.fetch_add(ns, Ordering::AcqRel);
     }
 }
 
@@ -110,6 +121,8 @@ pub(super) struct SimLoop {
     pub(super) next_fault_poll_us: u64,
     /// The transient after the latest fault.
     pub(super) window: Option<FaultWindow>,
+    /// Wait for the host before each frame (`--lockstep`); `None`: free-running.
+    pub(super) lockstep: Option<Lockstep>,
     pub(super) summary: RigSimSummary,
 }
 
@@ -141,6 +154,9 @@ impl SimLoop {
             if bus.shutdown_requested() {
                 return;
             }
+            if self.lockstep.is_some() {
+                self.lockstep_gate(k, bus);
+            }
             let now = self.clock.now_us();
             let newest = self.timing.slot_at(now);
             if newest > k + max_behind {
@@ -170,6 +186,9 @@ impl SimLoop {
             let (header, body) = self.rig.sample();
             self.summary.frames_sampled += 1;
             let sent = self.send_frame(&header, &body);
+            if let Some(lockstep) = &mut self.lockstep {
+                lockstep.sent((sent && self.host_seen).then_some(header.seq));
+            }
             let t = self.rig.truth();
             self.observe(frame_time, &t);
             let mut truth = sim_truth(header.seq, &t);
@@ -236,17 +255,84 @@ impl SimLoop {
 
     /// Moves what the reader thread found into the pending queue.
     pub(super) fn drain_rx(&mut self) {
-        loop {
-            match self.rx.try_recv() {
-                Ok(RxEvent::Command { due_us, header, body }) => self.pending.push_back((due_us, header, body)),
-                Ok(RxEvent::Echo) => self.summary.echoes_ignored += 1,
-                Ok(RxEvent::Rejected(e)) => {
-                    debug!("rejected a received run: {e}");
-                    self.summary.rx_errors += 1;
-                    self.rig.note_rx_error();
+        while let Ok(event) = self.rx.try_recv() {
+            self.take(event);
+        }
+    }
+
+    /// One event from the reader thread.
+    fn take(&mut self, event: RxEvent) {
+        match event {
+            RxEvent::Command { due_us, header, body } => {
+                if let Some(lockstep) = &mut self.lockstep
+                    && lockstep.answer(body.answers_seq)
+                {
+                    info!("lockstep: the host answers again (frame {})", body.answers_seq);
                 }
-                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return,
+                self.pending.push_back((due_us, header, body));
             }
+            RxEvent::Echo => self.summary.echoes_ignored += 1,
+            RxEvent::Rejected(e) => {
+                debug!("rejected a received run: {e}");
+                self.summary.rx_errors += 1;
+                self.rig.note_rx_error();
+            }
+        }
+    }
+
+    /// Stops rig time for the `ns` just passed (lockstep).
+    fn pause(&mut self, ns: u64) {
+        self.clock.pause(ns);
+        if let Some(lockstep) = &mut self.lockstep {
+            lockstep.paused(ns);
+        }
+    }
+
+    /// Lockstep, before slot `k`: rig time does not run while this process was late or
+    /// while the host has not answered the previous frame (up to the timeout).
+    fn lockstep_gate(&mut self, k: u64, bus: &Bus) {
+        let Some(timeout) = self.lockstep.as_ref().map(|l| l.timeout) else {
+            return;
+        };
+        let period_ns = self.timing.period_us.saturating_mul(1_000);
+        let late = monotonic_ns().saturating_sub(self.clock.host_ns(self.timing.send_time(k)));
+        if late > 2 * period_ns {
+            self.pause(late);
+        }
+        self.drain_rx();
+        let Some(Gate::Wait(seq)) = self.lockstep.as_ref().map(Lockstep::gate) else {
+            return;
+        };
+        let start = monotonic_ns();
+        let deadline = start.saturating_add(u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX));
+        let answered = loop {
+            if self.lockstep.as_ref().map(Lockstep::gate) != Some(Gate::Wait(seq)) {
+                break true;
+            }
+            let now = monotonic_ns();
+            if now >= deadline || bus.shutdown_requested() {
+                break false;
+            }
+            let slice = Duration::from_nanos(deadline - now).min(Duration::from_millis(20));
+            match self.rx.recv_timeout(slice) {
+                Ok(event) => self.take(event),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break false,
+            }
+        };
+        self.pause(monotonic_ns().saturating_sub(start));
+        if answered {
+            // As if it had come within the period: applied before frame k is sampled.
+            let frame_time = self.timing.frame_time(k);
+            for (due, _, _) in &mut self.pending {
+                *due = (*due).min(frame_time);
+            }
+        } else if let Some(lockstep) = &mut self.lockstep {
+            lockstep.timed_out();
+            warn!(
+                "lockstep: frame {seq} not answered within {} ms; running in real time until the host answers again",
+                timeout.as_millis()
+            );
         }
     }
 
@@ -416,6 +502,11 @@ impl SimLoop {
             error!("the serial reader thread panicked");
         }
         self.summary.rig_time_us = self.rig.now_us();
+        if let Some(l) = &self.lockstep {
+            self.summary.lockstep_pauses = l.pauses;
+            self.summary.lockstep_paused_us = l.paused_ns / 1_000;
+            self.summary.lockstep_timeouts = l.timeouts;
+        }
         info!("frame pacing: {}", self.pacer.stats());
         self.summary
     }
