@@ -126,16 +126,22 @@ struct TruthLog {
     bus: Bus,
     truth: vsj_bus::Subscriber<SimTruth>,
     log: Vec<SimTruth>,
+    /// vsj-io's cycle reports: the seq of every one seen.
+    cycles: vsj_bus::Subscriber<vsj_bus::CycleTiming>,
+    cycle_seqs: Vec<u64>,
 }
 
 impl TruthLog {
     fn new(stack: &Stack) -> TruthLog {
         let bus = Bus::open(&stack.instance, "test-truth").expect("bus");
         let truth = bus.subscriber::<SimTruth>().expect("truth");
+        let cycles = bus.subscriber::<vsj_bus::CycleTiming>().expect("cycle timing");
         TruthLog {
             bus,
             truth,
             log: Vec::new(),
+            cycles,
+            cycle_seqs: Vec::new(),
         }
     }
 
@@ -144,6 +150,8 @@ impl TruthLog {
         let t0 = Instant::now();
         loop {
             self.truth.drain(|t| self.log.push(t)).expect("drain");
+            let seqs = &mut self.cycle_seqs;
+            self.cycles.drain(|c| seqs.push(c.seq)).expect("drain cycle timing");
             if t0.elapsed() >= d {
                 return;
             }
@@ -186,14 +194,28 @@ fn a_killed_vsj_io_lets_the_firmware_watchdog_disable_the_motors() {
         off.watchdog_tripped, 0,
         "the watchdog, not a command, switched them off"
     );
-    // The watchdog counts from the last command applied, which came at most one cycle
-    // after the last truth sample seen before the kill.
-    let off_after_ms = (off.rig_time_us - killed_after) as f64 * 1e-3;
+    // The watchdog counts from the last command applied: at most one cycle after the
+    // last cycle vsj-io reported (it reports each cycle after writing its command), which
+    // is at or after the last truth the test saw before the kill (a loaded host may have
+    // let vsj-io run on for a while between the two).
+    // (The restarted vsj-io's cycles come after the motors went off: left out.)
+    let last_cycle_time = truth
+        .cycle_seqs
+        .iter()
+        .copied()
+        .filter(|&seq| seq < off.seq)
+        .max()
+        .and_then(|seq| truth.log.iter().find(|t| t.seq == seq))
+        .map_or(killed_after, |t| t.rig_time_us.max(killed_after));
+    let off_after_ms = off.rig_time_us.saturating_sub(last_cycle_time) as f64 * 1e-3;
     assert!(
         off_after_ms <= 50.0 + 2.0 + 1.0,
         "motors off {off_after_ms:.1} ms after vsj-io's last cycle"
     );
-    eprintln!("motors off {off_after_ms:.1} ms (rig time) after the last cycle seen before kill -9 of vsj-io");
+    eprintln!(
+        "motors off {off_after_ms:.1} ms (rig time) after vsj-io's last cycle before kill -9 ({:.1} ms after the last truth the test saw)",
+        (off.rig_time_us - killed_after) as f64 * 1e-3
+    );
     // vsj-io is restarted and re-arms the rig with the handshake; the motors come back.
     stack.wait_running(&[("io", 1)], Duration::from_secs(60));
     truth.wait_until("motors re-enabled after the handshake", |t| {
