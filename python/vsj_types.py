@@ -190,7 +190,7 @@ class SetpointStatus(_Payload):
 class StiffnessEstimate(_Payload):
     """vsj-estimator's joint stiffness estimates, N m/rad."""
 
-    _type_name = "vsj::StiffnessEstimateV1"
+    _type_name = "vsj::StiffnessEstimateV2"
     _fields_ = [
         ("seq", u64),
         ("stamp_ns", u64),
@@ -198,12 +198,21 @@ class StiffnessEstimate(_Payload):
         ("force_model", f64),
         ("position_model", f64),
         ("online", f64),
+        ("force_model_std", f64),  # 1 sigma from the sensors' noise, N m/rad
+        ("position_model_std", f64),
+        ("online_std", f64),  # the fit's standard error; 0 when there is no fit
         ("valid", u32),  # FORCE_MODEL_VALID | POSITION_MODEL_VALID | ONLINE_VALID
-        ("reserved", u32),
+        ("online_state", u8),  # ONLINE_FILLING, ONLINE_OK, ...
+        ("reserved", u8 * 3),
     ]
     FORCE_MODEL_VALID = 1 << 0
     POSITION_MODEL_VALID = 1 << 1
     ONLINE_VALID = 1 << 2
+    ONLINE_FILLING = 0
+    ONLINE_OK = 1
+    ONLINE_MOTORS_MOVING = 2
+    ONLINE_RANGE_TOO_WIDE = 3
+    ONLINE_NOT_EXCITED = 4
 
 
 class SimTruth(_Payload):

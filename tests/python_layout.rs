@@ -124,7 +124,11 @@ fn rust_layouts() -> Vec<RustLayout> {
             force_model,
             position_model,
             online,
+            force_model_std,
+            position_model_std,
+            online_std,
             valid,
+            online_state,
             reserved,
         }),
         rust_layout!(SimTruth {

@@ -5,13 +5,13 @@
 //!    `S_j = r_j^2 (S_A + S_B)`. Needs the force sensors and the encoders, not the joint
 //!    sensor.
 //! 2. [`position_model_stiffness`]: eq. (16) (with `r_j^2`) from the motor and joint angles.
-//! 3. [`OnlineStiffness`]: model-free, a recursive least-squares fit with forgetting of the
-//!    measured net torque `r_j (F_A - F_B)` against the joint angle while the joint moves.
+//! 3. [`OnlineStiffness`](crate::OnlineStiffness): model-free, a least-squares fit of the
+//!    measured net torque `r_j (F_A - F_B)` against the joint angle over a sliding window,
+//!    valid only when the data determine it (`crate::online`).
 //!
-//! [`LowPass`] filters each against sensor noise.
+//! [`LowPass`] filters the model-based ones against sensor noise and tracks the noise
+//! left in its output.
 
-use nalgebra::{SMatrix, SVector};
-use serde::Serialize;
 use vsj_model::JointModel;
 
 /// Below this string force (N) a side is treated as slack by the force-model estimate.
@@ -44,11 +44,14 @@ pub fn position_model_stiffness(joint: &JointModel, theta_a: f64, theta_b: f64, 
     (st.a.taut && st.b.taut && st.stiffness.is_finite()).then_some(st.stiffness)
 }
 
-/// A first-order low-pass filter with cut-off `fc` Hz, sampled at intervals `dt` s.
+/// A first-order low-pass filter with cut-off `fc` Hz, sampled at intervals `dt` s, that
+/// also tracks the standard deviation its output keeps from white noise on its input.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LowPass {
     alpha: f64,
     value: Option<f64>,
+    /// Exponentially weighted mean of `(x - previous output)^2`.
+    spread2: f64,
 }
 
 impl LowPass {
@@ -59,7 +62,11 @@ impl LowPass {
         } else {
             1.0
         };
-        LowPass { alpha, value: None }
+        LowPass {
+            alpha,
+            value: None,
+            spread2: 0.0,
+        }
     }
 
     /// Feed one sample; returns the filtered value. Non-finite samples are skipped.
@@ -67,10 +74,25 @@ impl LowPass {
         if x.is_finite() {
             self.value = Some(match self.value {
                 None => x,
-                Some(v) => v + self.alpha * (x - v),
+                Some(v) => {
+                    let d = x - v;
+                    // Slower than the filter, so the spread is averaged over its memory.
+                    let a = self.alpha * 0.25;
+                    self.spread2 += a * (d * d - self.spread2);
+                    v + self.alpha * d
+                }
             });
         }
         self.value
+    }
+
+    /// The standard deviation of the output from the noise on the input, in the input's
+    /// units: for white noise, `E[(x - y)^2] = 2 sigma_x^2 / (2 - alpha)` and the output's
+    /// variance is `sigma_x^2 alpha / (2 - alpha)`, so `sigma_y = sqrt(spread2 alpha / 2)`.
+    /// A moving input adds its lag, so this errs high during transients. Model error (a
+    /// rig file that differs from the rig) is not in it.
+    pub fn output_std(&self) -> f64 {
+        (self.spread2 * self.alpha * 0.5).max(0.0).sqrt()
     }
 
     /// The current value.
@@ -81,99 +103,7 @@ impl LowPass {
     /// Forget the state.
     pub fn reset(&mut self) {
         self.value = None;
-    }
-}
-
-/// The online estimate's state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct OnlineEstimate {
-    /// Estimated stiffness `-d tau_net / d theta_j` at fixed motor angles, N m/rad.
-    pub stiffness: f64,
-    /// Its standard deviation from the fit, N m/rad.
-    pub std: f64,
-    /// Whether the data determine it: the joint moved independently of the motors
-    /// recently, and the fit's uncertainty is small.
-    pub valid: bool,
-}
-
-/// Parameters of the local linear model.
-const N: usize = 4;
-
-/// Model-free online stiffness: recursive least squares with exponential forgetting of
-/// the local linear model `tau_net = -k theta_j + a theta_A + b theta_B + c`.
-///
-/// The net string torque is a static function of the three angles, whatever the link
-/// dynamics, so the fit holds during any motion; `k` is only determined when the joint
-/// moves independently of the motors (pushed, released, oscillating), which the fit's
-/// own covariance tells: [`OnlineEstimate::valid`] needs the relative standard deviation
-/// of `k` below `max_rel_std`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OnlineStiffness {
-    lambda: f64,
-    theta: SVector<f64, N>,
-    p: SMatrix<f64, N, N>,
-    origin: Option<[f64; 3]>,
-    noise_var: f64,
-    max_rel_std: f64,
-    samples: u64,
-}
-
-impl OnlineStiffness {
-    /// An estimator with forgetting factor `lambda` (0 < lambda <= 1; memory about
-    /// `1/(1 - lambda)` samples) that reports valid below `max_rel_std` relative error.
-    pub fn new(lambda: f64, max_rel_std: f64) -> OnlineStiffness {
-        let lambda = if lambda > 0.0 && lambda <= 1.0 { lambda } else { 0.999 };
-        OnlineStiffness {
-            lambda,
-            theta: SVector::zeros(),
-            p: SMatrix::identity() * 1e4,
-            origin: None,
-            noise_var: 0.0,
-            max_rel_std,
-            samples: 0,
-        }
-    }
-
-    /// Feed one measurement: joint and motor angles (rad) and the net string torque
-    /// `r_j (F_A - F_B)` (N m).
-    pub fn update(&mut self, theta_j: f64, theta_a: f64, theta_b: f64, tau_net: f64) -> OnlineEstimate {
-        if !(theta_j.is_finite() && theta_a.is_finite() && theta_b.is_finite() && tau_net.is_finite()) {
-            return self.estimate();
-        }
-        // Angles relative to the first sample keep the regression well conditioned.
-        let o = *self.origin.get_or_insert([theta_j, theta_a, theta_b]);
-        let phi = SVector::<f64, N>::new(theta_j - o[0], theta_a - o[1], theta_b - o[2], 1.0);
-        let pphi = self.p * phi;
-        let denom = self.lambda + phi.dot(&pphi);
-        let err = tau_net - self.theta.dot(&phi);
-        self.theta += pphi * (err / denom);
-        // Without excitation P grows as 1/lambda^n: stop forgetting past a bound.
-        let forget = if self.p.trace() < 1e8 { self.lambda } else { 1.0 };
-        self.p = (self.p - pphi * pphi.transpose() / denom) / forget;
-        // Exponentially weighted residual variance (a priori error, scaled).
-        let a = 1.0 - self.lambda;
-        let e2 = err * err * self.lambda / denom;
-        self.noise_var = if self.samples == 0 {
-            e2
-        } else {
-            (1.0 - a) * self.noise_var + a * e2
-        };
-        self.samples += 1;
-        self.estimate()
-    }
-
-    /// The current estimate.
-    pub fn estimate(&self) -> OnlineEstimate {
-        let k = -self.theta[0];
-        // Var(k) ~ sigma^2 * P00 * (1 - lambda) for an exponentially weighted fit.
-        let std = (self.noise_var * self.p[(0, 0)] * (1.0 - self.lambda).max(1e-6))
-            .max(0.0)
-            .sqrt();
-        OnlineEstimate {
-            stiffness: k,
-            std,
-            valid: self.samples > 200 && k > 0.0 && k.is_finite() && std < self.max_rel_std * k,
-        }
+        self.spread2 = 0.0;
     }
 }
 
@@ -204,53 +134,6 @@ mod tests {
         assert_eq!(force_model_stiffness(&j, 500.0, 500.0, 0.0, 10.0), None);
     }
 
-    /// A deterministic noise sequence in [-1, 1].
-    fn noise(k: usize) -> f64 {
-        ((k * 7919 + 13) % 1000) as f64 / 500.0 - 1.0
-    }
-
-    #[test]
-    fn online_fit_finds_the_stiffness_of_a_joint_swinging_against_held_motors() {
-        let j = joint();
-        let (ta, tb) = (520.0, 520.0);
-        let k_true = j.stiffness(ta, tb, 0.0);
-        let mut est = OnlineStiffness::new(0.998, 0.03);
-        let mut last = est.estimate();
-        for k in 0..3000 {
-            let th = 0.1 * (-(k as f64) * 1e-3).exp() * (k as f64 * 0.05).cos();
-            let tau = j.tau_net(ta, tb, th) + 2e-3 * noise(k);
-            last = est.update(th, ta, tb, tau);
-        }
-        assert!(last.valid, "{last:?}");
-        assert!(
-            (last.stiffness - k_true).abs() / k_true < 0.03,
-            "{} vs {k_true}",
-            last.stiffness
-        );
-    }
-
-    #[test]
-    fn online_fit_is_invalid_when_the_joint_only_follows_the_motors() {
-        // Quasi-static moves: the joint angle is a function of the motor angles, so the
-        // slope in theta_j alone is not determined.
-        let j = joint();
-        let mut est = OnlineStiffness::new(0.998, 0.03);
-        let mut last = est.estimate();
-        for k in 0..3000 {
-            let d = 5.0 * (k as f64 * 0.003).sin();
-            let (ta, tb) = (520.0 + d, 520.0 - d);
-            let th = j.equilibrium_angle(ta, tb, 0.0, 1.1).unwrap();
-            last = est.update(th, ta, tb, j.tau_net(ta, tb, th) + 2e-3 * noise(k));
-        }
-        assert!(!last.valid, "{last:?}");
-        // And a joint held still says nothing either.
-        let mut still = OnlineStiffness::new(0.998, 0.03);
-        for k in 0..3000 {
-            last = still.update(0.1, 520.0, 520.0, 1e-3 * noise(k));
-        }
-        assert!(!last.valid, "{last:?}");
-    }
-
     #[test]
     fn low_pass_converges_and_skips_nan() {
         let mut f = LowPass::new(10.0, 1e-3);
@@ -259,5 +142,26 @@ mod tests {
         }
         f.update(f64::NAN);
         assert!((f.value().unwrap() - 3.0).abs() < 1e-9);
+        assert!(f.output_std() < 1e-9, "no noise, no spread");
+    }
+
+    #[test]
+    fn low_pass_output_std_matches_the_noise_it_keeps() {
+        // Uniform noise of half-width 1 (sigma 1/sqrt(3)) through a 5 Hz filter at 1 kHz.
+        let mut f = LowPass::new(5.0, 1e-3);
+        let mut x: u64 = 12345;
+        let mut out = Vec::new();
+        for k in 0..200_000 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let u = (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            let y = f.update(10.0 + u).unwrap();
+            if k > 10_000 {
+                out.push(y);
+            }
+        }
+        let mean = out.iter().sum::<f64>() / out.len() as f64;
+        let sd = (out.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / out.len() as f64).sqrt();
+        let est = f.output_std();
+        assert!((est / sd - 1.0).abs() < 0.15, "tracked {est}, measured {sd}");
     }
 }

@@ -21,13 +21,15 @@
 pub mod envelope;
 pub mod estimator;
 pub mod inversion;
+pub mod online;
 pub mod pid;
 pub mod poly;
 pub mod trajectory;
 
 pub use envelope::{EnvelopePoint, envelope};
-pub use estimator::{LowPass, OnlineEstimate, OnlineStiffness, force_model_stiffness, position_model_stiffness};
+pub use estimator::{LowPass, force_model_stiffness, position_model_stiffness};
 pub use inversion::{ExactInverter, InversionError, InversionLimits, JointTarget, Method, MotorAngles, StiffnessRange};
+pub use online::{OnlineConfig, OnlineEstimate, OnlineState, OnlineStiffness};
 pub use pid::{Pid, PidGains, PidOutput};
 pub use poly::{FitError, InvSqrtPoly, PolyInversion, PolyInverter};
 pub use trajectory::{ReferencePoint, TrajectoryLimits, Transition};

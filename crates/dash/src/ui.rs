@@ -376,17 +376,27 @@ pub fn render_stiffness(app: &App, area: Rect, buf: &mut Buffer) {
         return;
     }
     let k = app.stiffness;
-    let est = |v: Option<(f64, bool)>, color: Color| -> Vec<Span<'static>> {
+    let est = |v: Option<(f64, f64, bool)>, color: Color| -> Vec<Span<'static>> {
         match v {
-            Some((x, true)) => vec![
+            Some((x, sd, true)) => vec![
                 Span::styled(format!("{x:8.3}"), Style::new().fg(color)),
+                Span::raw(format!(" ±{sd:6.3}")),
                 Span::styled("  valid", OK_STYLE),
             ],
-            Some((_, false)) => vec![Span::raw(format!("{:>8}", "-")), Span::styled("  invalid", WARN_STYLE)],
+            Some((_, _, false)) => vec![
+                Span::raw(format!("{:>8}", "-")),
+                Span::raw(format!("{:8}", "")),
+                Span::styled("  invalid", WARN_STYLE),
+            ],
             None => vec![Span::raw(format!("{:>8}", "-"))],
         }
     };
-    let pick = |f: fn(&StiffnessEstimate) -> f64, bit: u32| k.map(|k| (f(&k), k.valid & bit != 0));
+    let pick = |f: fn(&StiffnessEstimate) -> (f64, f64), bit: u32| {
+        k.map(|k| {
+            let (v, sd) = f(&k);
+            (v, sd, k.valid & bit != 0)
+        })
+    };
     let line = |name: &'static str, mut rest: Vec<Span<'static>>| {
         let mut spans = vec![label(name)];
         spans.append(&mut rest);
@@ -406,20 +416,44 @@ pub fn render_stiffness(app: &App, area: Rect, buf: &mut Buffer) {
         line(
             "force     ",
             est(
-                pick(|k| k.force_model, StiffnessEstimate::FORCE_MODEL_VALID),
+                pick(
+                    |k| (k.force_model, k.force_model_std),
+                    StiffnessEstimate::FORCE_MODEL_VALID,
+                ),
                 K_FORCE_COLOR,
             ),
         ),
         line(
             "position  ",
             est(
-                pick(|k| k.position_model, StiffnessEstimate::POSITION_MODEL_VALID),
+                pick(
+                    |k| (k.position_model, k.position_model_std),
+                    StiffnessEstimate::POSITION_MODEL_VALID,
+                ),
                 K_POSITION_COLOR,
             ),
         ),
+        line("online    ", {
+            let mut spans = est(
+                pick(|k| (k.online, k.online_std), StiffnessEstimate::ONLINE_VALID),
+                K_ONLINE_COLOR,
+            );
+            if let Some(k) = k.filter(|k| k.valid & StiffnessEstimate::ONLINE_VALID == 0) {
+                spans.push(Span::raw(format!(" ({})", k.online_state_name())));
+            }
+            spans
+        }),
         line(
-            "online    ",
-            est(pick(|k| k.online, StiffnessEstimate::ONLINE_VALID), K_ONLINE_COLOR),
+            "rig file  ",
+            vec![Span::raw(app.rig_file.as_ref().map_or("-".to_string(), |(_, f)| {
+                let name = std::path::Path::new(&f.path)
+                    .file_name()
+                    .map_or(f.path.clone(), |n| n.to_string_lossy().into_owned());
+                match &f.calibrated {
+                    Some(at) => format!("{name} (calibrated {at})"),
+                    None => format!("{name} (not calibrated)"),
+                }
+            }))],
         ),
         line(
             "sim truth ",

@@ -5,7 +5,7 @@ use std::time::Duration;
 use vsj_bus::HealthState;
 
 use vsj_bus::{Bus, Instance, SensorSample, StiffnessEstimate, WaitOutcome, monotonic_ns};
-use vsj_control::{LowPass, OnlineStiffness, force_model_stiffness, position_model_stiffness};
+use vsj_control::{LowPass, OnlineConfig, OnlineStiffness, force_model_stiffness, position_model_stiffness};
 use vsj_model::{JointModel, RigParams};
 
 use crate::health::HealthReporter;
@@ -21,6 +21,8 @@ pub struct Estimators {
     position: LowPass,
     online: OnlineStiffness,
     fresh: [bool; 2],
+    /// Seq of the previous sample (a gap empties the online fit's window).
+    last_seq: Option<u64>,
 }
 
 impl Estimators {
@@ -30,9 +32,9 @@ impl Estimators {
             joint: rig.joint(),
             force: LowPass::new(FILTER_HZ, dt),
             position: LowPass::new(FILTER_HZ, dt),
-            // About 0.5 s of memory at 1 kHz; valid within 3 % (1 sigma).
-            online: OnlineStiffness::new(0.998, 0.03),
+            online: OnlineStiffness::new(OnlineConfig::for_period(dt)),
             fresh: [false; 2],
+            last_seq: None,
         }
     }
 
@@ -47,6 +49,7 @@ impl Estimators {
         match force_model_stiffness(&self.joint, s.theta_a, s.theta_b, s.force_a, s.force_b) {
             Some(v) => {
                 e.force_model = self.force.update(v).unwrap_or(v);
+                e.force_model_std = self.force.output_std();
                 e.valid |= StiffnessEstimate::FORCE_MODEL_VALID;
                 self.fresh[0] = true;
             }
@@ -58,6 +61,7 @@ impl Estimators {
         match position_model_stiffness(&self.joint, s.theta_a, s.theta_b, s.theta_j) {
             Some(v) => {
                 e.position_model = self.position.update(v).unwrap_or(v);
+                e.position_model_std = self.position.output_std();
                 e.valid |= StiffnessEstimate::POSITION_MODEL_VALID;
                 self.fresh[1] = true;
             }
@@ -66,15 +70,27 @@ impl Estimators {
                 self.fresh[1] = false;
             }
         }
+        if self.last_seq.is_some_and(|last| s.seq != last.wrapping_add(1)) {
+            self.online.reset();
+        }
+        self.last_seq = Some(s.seq);
         let rj = self.joint.link.pulley_radius_m;
         let on = self
             .online
             .update(s.theta_j, s.theta_a, s.theta_b, rj * (s.force_a - s.force_b));
-        e.online = on.stiffness;
+        e.online = if on.stiffness.is_finite() { on.stiffness } else { 0.0 };
+        e.online_std = if on.std.is_finite() { on.std } else { 0.0 };
+        e.online_state = on.state.code();
         if on.valid {
             e.valid |= StiffnessEstimate::ONLINE_VALID;
         }
         e
+    }
+
+    /// Forget the online fit's window (readings flagged invalid came in between).
+    pub fn interrupt(&mut self) {
+        self.online.reset();
+        self.last_seq = None;
     }
 }
 
@@ -96,6 +112,7 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
         sensors.drain(|s| {
             if !s.readings_valid() {
                 // The rig flagged the readings faulty: no estimate from them.
+                est.interrupt();
                 return;
             }
             let e = est.step(&s);

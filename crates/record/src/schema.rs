@@ -22,11 +22,15 @@ use vsj_bus::{
 pub fn unit_of(topic: Topic, field: &str) -> Option<&'static str> {
     // Fields whose names do not say their units.
     let special = match (topic, field) {
-        (Topic::Stiffness, "force_model" | "position_model" | "online") => Some("N m/rad"),
+        (
+            Topic::Stiffness,
+            "force_model" | "position_model" | "online" | "force_model_std" | "position_model_std" | "online_std",
+        ) => Some("N m/rad"),
         (Topic::SetpointStatus, "feasible_min" | "feasible_max" | "active_stiffness") => Some("N m/rad"),
         (Topic::SetpointStatus, "active_theta_j") => Some("rad"),
         (Topic::Setpoint, "stiffness") => Some("N m/rad"),
         (Topic::Health, "cycles") => Some(""),
+        (Topic::Stiffness, "online_state") => Some(""),
         _ => None,
     };
     if special.is_some() {

@@ -5,10 +5,12 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 /// Joint stiffness estimates from vsj-estimator, on
-/// [`Topic::Stiffness`](crate::Topic::Stiffness).
+/// [`Topic::Stiffness`](crate::Topic::Stiffness). Each comes with its standard
+/// deviation (1 sigma) from the sensors' noise; a rig file that differs from the rig
+/// (model error) is not in the model-based ones' (calibration is its remedy).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("vsj::StiffnessEstimateV1")]
+#[type_name("vsj::StiffnessEstimateV2")]
 pub struct StiffnessEstimate {
     /// The [`SensorSample::seq`](crate::SensorSample::seq) of the newest sample used.
     pub seq: u64,
@@ -20,14 +22,25 @@ pub struct StiffnessEstimate {
     pub force_model: f64,
     /// Stiffness from the motor positions and the model alone, N m/rad.
     pub position_model: f64,
-    /// Online (identification) estimate, N m/rad.
+    /// Online (model-free, fitted while the joint moves on its own), N m/rad; the last
+    /// fit, or 0 before the first.
     pub online: f64,
+    /// Standard deviation of `force_model` from the force sensors' noise, N m/rad.
+    pub force_model_std: f64,
+    /// Standard deviation of `position_model` from the encoders' noise, N m/rad.
+    pub position_model_std: f64,
+    /// Standard error of `online` from the fit, N m/rad; 0 when there is no fit to
+    /// speak of (`online_state` says why). Every field is finite.
+    pub online_std: f64,
     /// Which estimates are valid: [`StiffnessEstimate::FORCE_MODEL_VALID`],
     /// [`StiffnessEstimate::POSITION_MODEL_VALID`], [`StiffnessEstimate::ONLINE_VALID`].
     pub valid: u32,
+    /// Why the online estimate is valid or not: [`StiffnessEstimate::ONLINE_FILLING`]
+    /// and the other `ONLINE_*` codes.
+    pub online_state: u8,
     /// Zero.
     #[serde(skip)]
-    pub reserved: u32,
+    pub reserved: [u8; 3],
 }
 
 impl StiffnessEstimate {
@@ -35,8 +48,32 @@ impl StiffnessEstimate {
     pub const FORCE_MODEL_VALID: u32 = 1 << 0;
     /// `valid`: `position_model` holds a value.
     pub const POSITION_MODEL_VALID: u32 = 1 << 1;
-    /// `valid`: `online` holds a value (enough excitation so far).
+    /// `valid`: `online` is determined by the data within 1 % (1 sigma).
     pub const ONLINE_VALID: u32 = 1 << 2;
+    /// `online_state`: the window is not full yet.
+    pub const ONLINE_FILLING: u8 = 0;
+    /// `online_state`: valid.
+    pub const ONLINE_OK: u8 = 1;
+    /// `online_state`: the motors moved too much over the window.
+    pub const ONLINE_MOTORS_MOVING: u8 = 2;
+    /// `online_state`: the joint moved over too wide a range for one stiffness.
+    pub const ONLINE_RANGE_TOO_WIDE: u8 = 3;
+    /// `online_state`: the joint did not move on its own enough (held, or following
+    /// the motors).
+    pub const ONLINE_NOT_EXCITED: u8 = 4;
+
+    /// The name of `online_state` (`"unknown"` for a code this build does not know).
+    #[must_use]
+    pub fn online_state_name(&self) -> &'static str {
+        match self.online_state {
+            Self::ONLINE_FILLING => "filling",
+            Self::ONLINE_OK => "valid",
+            Self::ONLINE_MOTORS_MOVING => "motors-moving",
+            Self::ONLINE_RANGE_TOO_WIDE => "range-too-wide",
+            Self::ONLINE_NOT_EXCITED => "not-excited",
+            _ => "unknown",
+        }
+    }
 }
 
 /// The simulator's ground truth, for tests and the dashboard, on
@@ -140,7 +177,7 @@ impl SimFault {
 // Bump the version in that type's `type_name` and update the size here.
 const _: () = {
     use core::mem::size_of;
-    assert!(size_of::<StiffnessEstimate>() == 56);
+    assert!(size_of::<StiffnessEstimate>() == 80);
     assert!(size_of::<SimTruth>() == 120);
     assert!(size_of::<ExternalTorque>() == 16);
     assert!(size_of::<SimFault>() == 24);

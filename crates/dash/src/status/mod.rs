@@ -66,6 +66,10 @@ pub struct StatusSnapshot {
     /// data, no rig runs. Left out of the JSON when not a replay.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay: Option<Replay>,
+    /// The rig file vsj-io runs on (from its command line), and whether `vsj calibrate`
+    /// wrote it. Left out of the JSON when unknown.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rig_file: Option<RigFile>,
     /// The live values (`sensors`, `io.rate_hz` and latencies, `loop`) are not current:
     /// no sensor frame for more than 100 ms, none yet, the port not connected, or
     /// vsj-io reporting no link.
@@ -93,6 +97,40 @@ pub struct StatusSnapshot {
     /// The control loop's health.
     #[serde(rename = "loop")]
     pub loop_: Option<LoopHealth>,
+}
+
+/// The rig file in use.
+#[derive(Debug, Clone, Serialize)]
+pub struct RigFile {
+    /// Its path, as vsj-io was given it.
+    pub path: String,
+    /// When `vsj calibrate` wrote it (`YYYYMMDD-HHMMSS` UTC), from its header; `None`:
+    /// not a calibrated file.
+    pub calibrated: Option<String>,
+}
+
+/// The rig file process `pid` was started with (`--rig FILE` on its command line), and
+/// whether its first line is `vsj calibrate`'s header. Read-only, bounded: only the
+/// first 4 KiB of the file are read.
+#[must_use]
+pub fn rig_file_of(pid: u32) -> Option<RigFile> {
+    use std::io::Read as _;
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+    let i = args.iter().position(|a| *a == b"--rig")?;
+    let path = String::from_utf8_lossy(args.get(i + 1)?).into_owned();
+    let mut head = Vec::new();
+    if let Ok(f) = std::fs::File::open(&path) {
+        let _ = f.take(4096).read_to_end(&mut head);
+    }
+    let head = String::from_utf8_lossy(&head);
+    let calibrated = head
+        .lines()
+        .next()
+        .and_then(|l| l.strip_prefix("# Calibrated by `vsj calibrate` at "))
+        .and_then(|rest| rest.split_whitespace().next())
+        .map(str::to_owned);
+    Some(RigFile { path, calibrated })
 }
 
 /// The replay an instance is ([`vsj_bus::live_replay`]).
@@ -123,15 +161,26 @@ pub struct Setpoint {
     pub feasible_max: f64,
 }
 
-/// Joint stiffness, N m/rad: each estimate (None when not valid) and the simulator's truth.
+/// Joint stiffness, N m/rad: each estimate (None when not valid) with its standard
+/// deviation (1 sigma, from the sensors' noise or the online fit), and the simulator's
+/// truth.
 #[derive(Debug, Clone, Serialize)]
 pub struct Stiffness {
     /// From the string forces, N m/rad.
     pub force_model: Option<f64>,
+    /// Its standard deviation, N m/rad.
+    pub force_model_std: Option<f64>,
     /// From the motor and joint angles, N m/rad.
     pub position_model: Option<f64>,
-    /// Online estimate, N m/rad.
+    /// Its standard deviation, N m/rad.
+    pub position_model_std: Option<f64>,
+    /// Online estimate, N m/rad (only when the data determine it).
     pub online: Option<f64>,
+    /// Its standard error, N m/rad.
+    pub online_std: Option<f64>,
+    /// Why the online estimate is valid or not (`valid`, `filling`, `motors-moving`,
+    /// `range-too-wide`, `not-excited`).
+    pub online_state: &'static str,
     /// The simulator's true stiffness, N m/rad.
     pub truth: Option<f64>,
 }
@@ -451,6 +500,12 @@ pub fn snapshot(instance: &Instance) -> Result<StatusSnapshot, StatusError> {
         file: r.file,
         pid: r.pid,
     });
+    report.rig_file = report
+        .nodes
+        .iter()
+        .find(|n| n.name == vsj_bus::IO_NODE)
+        .and_then(|n| n.pid)
+        .and_then(rig_file_of);
     Ok(report)
 }
 
@@ -483,6 +538,7 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64
     StatusSnapshot {
         instance: instance.to_string(),
         replay: None,
+        rig_file: None,
         stale,
         stale_reason,
         last_frame_age_s,
@@ -513,8 +569,12 @@ fn assemble(instance: &Instance, nodes: Vec<Node>, samples: Samples, now_ns: u64
             let valid = |bit: u32, v: f64| (e.valid & bit != 0).then_some(v);
             Stiffness {
                 force_model: valid(StiffnessEstimate::FORCE_MODEL_VALID, e.force_model),
+                force_model_std: valid(StiffnessEstimate::FORCE_MODEL_VALID, e.force_model_std),
                 position_model: valid(StiffnessEstimate::POSITION_MODEL_VALID, e.position_model),
+                position_model_std: valid(StiffnessEstimate::POSITION_MODEL_VALID, e.position_model_std),
                 online: valid(StiffnessEstimate::ONLINE_VALID, e.online),
+                online_std: valid(StiffnessEstimate::ONLINE_VALID, e.online_std),
+                online_state: e.online_state_name(),
                 truth: tr.map(|t: SimTruth| t.stiffness),
             }
         }),
@@ -699,7 +759,9 @@ mod tests {
             }),
             stiffness: Some(StiffnessEstimate {
                 force_model: 1.9,
+                force_model_std: 0.004,
                 position_model: 2.1,
+                online_state: StiffnessEstimate::ONLINE_NOT_EXCITED,
                 valid: StiffnessEstimate::FORCE_MODEL_VALID,
                 ..StiffnessEstimate::default()
             }),
@@ -748,7 +810,7 @@ mod tests {
         let r = assemble(&i, nodes(), samples(), NOW);
         let log = vsj_launch::log_file(&i, "io").display().to_string();
         let json = serde_json::to_string(&r).unwrap();
-        let expected = r#"{"instance":"status-test","stale":false,"stale_reason":null,"last_frame_age_s":0.002,"nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_restarts":0,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"io_flags":2,"io_flag_names":["MOTORS_ENABLED"],"readings_valid":true,"stale":false,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099,"safety":"normal","awaits_arm":false,"expected_rate_hz":1000.0,"rate_mismatch":false,"stale":false,"last_frame_age_s":0.002,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"seq_gaps":0,"rx_errors":0,"commands_rejected":0,"stale_frames":0,"late_answers":0,"rig_restarts":0},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"position_model":null,"online":null,"truth":2.0},"loop":{"rate_hz":1000.0,"expected_rate_hz":1000.0,"stale":false,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
+        let expected = r#"{"instance":"status-test","stale":false,"stale_reason":null,"last_frame_age_s":0.002,"nodes":[{"name":"vsj-io","pid":42}],"sensors":{"seq":1234,"rig_restarts":0,"rig_time_s":2.5,"theta_j":0.25,"omega_j":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"force_a":3.5,"force_b":0.0,"torque_a":0.0,"torque_b":0.0,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"io_flags":2,"io_flag_names":["MOTORS_ENABLED"],"readings_valid":true,"stale":false,"hold_active":false,"motors_enabled":true,"controller_lost":false,"torque_clamped":false},"io":{"port":"connected","rate_hz":1000.0,"hold":false,"frames_ok":0,"crc_errors":0,"resyncs":0,"decode_errors":0,"deadline_misses":0,"cycles":5000,"active_controller_id":0,"latency_p50_s":0.000042,"latency_p99_s":0.000099,"safety":"normal","awaits_arm":false,"expected_rate_hz":1000.0,"rate_mismatch":false,"stale":false,"last_frame_age_s":0.002,"rig_flags":3,"rig_flag_names":["MOTOR_A_ENABLED","MOTOR_B_ENABLED"],"seq_gaps":0,"rx_errors":0,"commands_rejected":0,"stale_frames":0,"late_answers":0,"rig_restarts":0},"processes":[{"name":"io","pid":42,"state":"running","restarts":0,"role":"io","health":"active","last_exit":null,"log":"LOG"}],"launcher_pid":41,"truth":{"seq":1234,"theta_j":0.0,"omega_j":0.0,"stiffness":2.0,"damping":0.0,"theta_a":0.0,"theta_b":0.0,"omega_a":0.0,"omega_b":0.0,"torque_a":0.0,"torque_b":0.0,"tau_e":0.0,"motor_a_enabled":true,"motor_b_enabled":false,"watchdog_tripped":false},"setpoint":{"theta_j":0.5,"stiffness":2.0,"last_id":7,"last_accepted":true,"last_reason":"ok","feasible_min":0.5,"feasible_max":6.0},"stiffness":{"force_model":1.9,"force_model_std":0.004,"position_model":null,"position_model_std":null,"online":null,"online_std":null,"online_state":"not-excited","truth":2.0},"loop":{"rate_hz":1000.0,"expected_rate_hz":1000.0,"stale":false,"latency_p50_us":42.0,"latency_p99_us":99.0,"deadline_misses":0,"cycles":5000,"hold":false,"active_controller_id":0}}"#;
         assert_eq!(json, expected.replace("LOG", &log));
     }
 }

@@ -40,6 +40,16 @@ impl StatusSnapshot {
                 rp.pid.map_or("?".to_owned(), |p| p.to_string())
             );
         }
+        if let Some(rf) = &r.rig_file {
+            let _ = writeln!(
+                o,
+                "rig file    {}{}",
+                rf.path,
+                rf.calibrated
+                    .as_deref()
+                    .map_or(String::new(), |at| format!("  (calibrated by vsj calibrate, {at} UTC)"))
+            );
+        }
 
         match &r.processes {
             None => {
@@ -235,13 +245,21 @@ impl StatusSnapshot {
                 let _ = writeln!(o, "stiffness   {NO_DATA}");
             }
             Some(k) => {
-                let f = |v: Option<f64>| v.map_or("invalid".to_string(), |v| format!("{v:.3}"));
+                let f = |v: Option<f64>, sd: Option<f64>| match (v, sd) {
+                    (Some(v), Some(sd)) => format!("{v:.3} ± {sd:.3}"),
+                    (Some(v), None) => format!("{v:.3}"),
+                    (None, _) => "invalid".to_string(),
+                };
+                let online = match k.online {
+                    Some(_) => f(k.online, k.online_std),
+                    None => format!("invalid ({})", k.online_state),
+                };
                 let _ = writeln!(
                     o,
-                    "stiffness   force model {}   position model {}   online {}   truth {}   (N m/rad)",
-                    f(k.force_model),
-                    f(k.position_model),
-                    f(k.online),
+                    "stiffness   force model {}   position model {}   online {}   truth {}   (N m/rad, ± 1 sigma)",
+                    f(k.force_model, k.force_model_std),
+                    f(k.position_model, k.position_model_std),
+                    online,
                     k.truth.map_or("-".to_string(), |v| format!("{v:.3}"))
                 );
             }
@@ -305,7 +323,7 @@ mod tests {
              restarts",
             "setpoint    theta_j  +28.65 deg   stiffness 2.000 N m/rad   (last request 7: accepted, feasible \
              0.500..6.000 N m/rad)",
-            "stiffness   force model 1.900   position model invalid   online invalid   truth 2.000   (N m/rad)",
+            "stiffness   force model 1.900 ± 0.004   position model invalid   online invalid (not-excited)   truth 2.000   (N m/rad, ± 1 sigma)",
             "truth       seq 1234   theta_j   +0.0000 rad (  +0.00 deg)   stiffness 2.0000 N m/rad   tau_e +0.0000 N m",
             "  motors    A on     +0.000 rad, B off    +0.000 rad   watchdog tripped no",
             "",
