@@ -53,6 +53,11 @@ struct Cli {
     #[arg(long, value_name = "MS", num_args = 0..=1, default_missing_value = "100",
           value_parser = clap::value_parser!(u64).range(1..=10_000))]
     lockstep: Option<u64>,
+    /// A rig file for the simulated plant's physics (strings, link, motors, damping),
+    /// when it should differ from --rig's, which the rest of the stack uses: how a
+    /// calibration is tested and rehearsed. The serial line and the rates stay --rig's.
+    #[arg(long, value_name = "FILE")]
+    plant: Option<PathBuf>,
 }
 
 fn parse_probability(s: &str) -> Result<f64, String> {
@@ -89,6 +94,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     opts.wait = vsj_bus::WaitPolicy::from_env()?;
     opts.buffer_frames_without_host = cli.buffer_frames_without_host;
     opts.lockstep = cli.lockstep.map(std::time::Duration::from_millis);
+    if let Some(path) = cli.plant {
+        let path = vsj_main::resolve_config(&path);
+        let plant = vsj_model::RigParams::load(&path).context("--plant")?;
+        opts.plant = Some((path, plant));
+    }
     let summary = rig_sim::run(opts)?;
     tracing::info!("stopped: {summary}");
     Ok(())

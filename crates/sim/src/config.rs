@@ -65,6 +65,16 @@ pub struct ForceSensorModel {
     pub bias_a_n: f64,
     /// Constant offset error of sensor B, N.
     pub bias_b_n: f64,
+    /// Gain error of sensor A: it reads `gain_a * F + bias_a_n` (default 1).
+    #[serde(default = "unit_gain")]
+    pub gain_a: f64,
+    /// Gain error of sensor B (default 1).
+    #[serde(default = "unit_gain")]
+    pub gain_b: f64,
+}
+
+fn unit_gain() -> f64 {
+    1.0
 }
 
 /// The absolute joint sensor: `raw = zero + round(theta_j / scale)`, saturating at the
@@ -235,6 +245,8 @@ impl SimConfig {
                 c.fail(k, "must be finite");
             }
         }
+        c.positive("force_sensor.gain_a", f.gain_a);
+        c.positive("force_sensor.gain_b", f.gain_b);
         c.positive("joint_sensor.rad_per_count", self.joint_sensor.rad_per_count);
         c.positive("joint_sensor.range_deg", self.joint_sensor.range_deg);
         c.positive("motor_driver.nm_per_count", self.motor_driver.nm_per_count);

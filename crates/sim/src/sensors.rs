@@ -61,13 +61,13 @@ impl Sensors {
         let c = &self.cfg;
         let enc = |th: f64| to_i32(th * c.encoder.counts_per_rev / std::f64::consts::TAU);
         let fs = &c.force_sensor;
-        let mut force = |f: f64, bias: f64| {
+        let mut force = |f: f64, gain: f64, bias: f64| {
             let n = self.noise.map_or(0.0, |d| d.sample(rng));
-            let raw = f64::from(fs.zero_counts) + ((f + bias + n) / fs.newtons_per_count).round();
+            let raw = f64::from(fs.zero_counts) + ((gain * f + bias + n) / fs.newtons_per_count).round();
             to_i32(raw.clamp(0.0, f64::from(fs.full_scale_counts)))
         };
-        let fa = force(force_a, fs.bias_a_n);
-        let fb = force(force_b, fs.bias_b_n);
+        let fa = force(force_a, fs.gain_a, fs.bias_a_n);
+        let fb = force(force_b, fs.gain_b, fs.bias_b_n);
         let js = &c.joint_sensor;
         let range = js.range_deg.to_radians();
         let joint = to_i32(theta_j.clamp(-range, range) / js.rad_per_count) + js.zero_counts;

@@ -117,6 +117,10 @@ pub struct RigSimOptions {
     /// the answer to the previous one, with rig time paused. `None` (the default): free-
     /// running, as a rig.
     pub lockstep: Option<Duration>,
+    /// The simulated plant's physics (strings, link, motors, damping, the initial slack)
+    /// when it differs from `rig`'s: the rest of the stack keeps the rig file, so this is
+    /// how a calibration is rehearsed. `None`: the plant is the rig file.
+    pub plant: Option<(PathBuf, RigParams)>,
 }
 
 impl RigSimOptions {
@@ -132,6 +136,7 @@ impl RigSimOptions {
             wait: WaitPolicy::default(),
             buffer_frames_without_host: 0,
             lockstep: None,
+            plant: None,
         }
     }
 }
@@ -317,6 +322,7 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
         wait,
         buffer_frames_without_host,
         lockstep,
+        plant,
     } = opts;
     if let Some(p) = corrupt_probability {
         if !(0.0..=1.0).contains(&p) {
@@ -395,7 +401,16 @@ pub fn run(opts: RigSimOptions) -> Result<RigSimSummary, RigSimError> {
     for rule in sim.firmware.non_conforming() {
         warn!("deliberately non-conforming firmware: {rule}");
     }
-    let rig = Rig::new(&rig_params, &sim);
+    let rig = match &plant {
+        Some((path, params)) => {
+            warn!(
+                "the simulated plant is {}, not the rig file: the stack's model differs from it on purpose",
+                path.display()
+            );
+            Rig::new(params, &sim)
+        }
+        None => Rig::new(&rig_params, &sim),
+    };
     let clock = RigClock::start();
     let stop = Arc::new(AtomicBool::new(false));
     let host = Arc::new(AtomicBool::new(false));
