@@ -70,6 +70,26 @@ pub struct TableArgs {
     pub out: Option<PathBuf>,
 }
 
+/// `vsj calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Commanded joint stiffnesses of the release tests, N m/rad, comma-separated (3 or
+    /// more determine the damping and the force sensors too).
+    #[arg(long, value_delimiter = ',', default_value = "5,7,10,13", value_parser = parse_finite)]
+    pub stiffness: Vec<f64>,
+    #[command(flatten)]
+    pub release: ReleaseOptions,
+    /// The calibrated rig file to write (never the input unless --overwrite).
+    #[arg(long, value_name = "FILE")]
+    pub rig_out: PathBuf,
+    /// Overwrite --rig-out if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Report directory [default: calibrate-<UTC timestamp>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
 /// What a sweep drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SweepTarget {
@@ -177,6 +197,38 @@ fn release_from(rig: &Path, from: &Path, a: &ReleaseArgs, out: Output) -> anyhow
         eprintln!("note: {n}");
     }
     out.emit(&r, || format!("{}\nwritten to {}\n", r.summary(), dir.display()))
+}
+
+/// `vsj calibrate`: the release tests, the fit, the calibrated rig file and its report.
+pub fn calibrate(rig: &Path, instance: &Instance, a: &CalibrateArgs, out: Output) -> anyhow::Result<()> {
+    let params = RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?;
+    let same = match (std::fs::canonicalize(rig), std::fs::canonicalize(&a.rig_out)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    anyhow::ensure!(
+        !same || a.overwrite,
+        "--rig-out {} is the rig file the stack runs on: pass --overwrite to replace it",
+        a.rig_out.display()
+    );
+    let mut lab = Lab::open(instance, params)?;
+    let dir = vsj_lab::output_dir(a.out.as_deref(), "calibrate")?;
+    let opts = vsj_lab::calibrate::CalibrateOptions {
+        stiffnesses: a.stiffness.clone(),
+        release: (&a.release).into(),
+        rig_file: rig.to_path_buf(),
+        out: a.rig_out.clone(),
+        overwrite: a.overwrite,
+    };
+    let r = run_safely(&mut lab, |lab| vsj_lab::calibrate::calibrate(lab, &opts, &dir))?;
+    out.emit(&r, || {
+        format!(
+            "{}\ncalibrated rig file {}; report in {}\n",
+            r.markdown,
+            a.rig_out.display(),
+            dir.display()
+        )
+    })
 }
 
 /// Run an identification command.

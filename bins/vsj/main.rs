@@ -101,6 +101,10 @@ enum Command {
     /// Identification experiments (paper sec. V): release tests, Table I, sweeps.
     #[command(subcommand)]
     Identify(identify::IdentifyCommand),
+    /// Calibrate the rig model: release tests at several stiffnesses, then the string
+    /// stiffness, the damping and the force sensors fitted with confidence intervals;
+    /// writes a calibrated rig file (`--rig-out`) and a report.
+    Calibrate(identify::CalibrateArgs),
     /// Check a rig's firmware against docs/protocol.md (stack down): PASS/FAIL per rule.
     RigCheck(rig_check::RigCheckArgs),
     /// A recording in other formats: `vsj export csv FILE` (one CSV per topic).
@@ -169,6 +173,7 @@ fn main() -> ExitCode {
         Command::Check(a) => vsj_bench::check::run(&a, out.json).map_err(anyhow::Error::from),
         Command::Setpoint(a) => instance(&cli.instance).and_then(|i| setpoint::setpoint(&i, &a, out)),
         Command::Identify(c) => instance(&cli.instance).and_then(|i| identify::identify(&rig, &i, &c, out)),
+        Command::Calibrate(a) => instance(&cli.instance).and_then(|i| identify::calibrate(&rig, &i, &a, out)),
         Command::RigCheck(a) => rig_check::rig_check(&rig, &cli.instance, &a, out),
         Command::Export(c) => export::export(&c, out),
     };

@@ -10,6 +10,8 @@
 //!   experiment, averaged over log-spaced bands, with a per-band coherence.
 //! - [`lowpass`]: the fit of a second-order low-pass `g w_n^2/(s^2 + 2 delta w_n s + w_n^2)`
 //!   (optionally times a pure delay) to a frequency response; its -3 dB cut-off; eq. (18).
+//! - [`calibration`]: the rig model's parameters (string stiffness, damping, force
+//!   sensors) from release tests at several stiffnesses, with confidence intervals.
 //! - [`chirp`]: logarithmic sweeps with a torque-limited amplitude envelope.
 //! - [`plot`]: the figures (the paper's Fig. 6, 7 and 8) as PNG files.
 //! - [`table`]: named columns with units, written as CSV (the raw data) or markdown.
@@ -20,6 +22,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod calibration;
 pub mod chirp;
 pub mod freq;
 pub mod lowpass;

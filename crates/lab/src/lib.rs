@@ -24,6 +24,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod calibrate;
 mod files;
 pub mod offline;
 mod progress;

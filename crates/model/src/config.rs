@@ -143,12 +143,28 @@ pub struct Calibration {
     pub force_a_zero_counts: i32,
     /// Force sensor B reading at zero force, counts.
     pub force_b_zero_counts: i32,
+    /// Force sensor A's gain: it reads `gain * F` (default 1; `vsj calibrate` fits it).
+    /// SI force = (raw - zero) * scale / gain.
+    #[serde(default = "unit_gain", skip_serializing_if = "is_unit_gain")]
+    pub force_a_gain: f64,
+    /// Force sensor B's gain (default 1).
+    #[serde(default = "unit_gain", skip_serializing_if = "is_unit_gain")]
+    pub force_b_gain: f64,
     /// Joint sensor scale, rad per count.
     pub joint_rad_per_count: f64,
     /// Joint sensor reading at theta_j = 0, counts.
     pub joint_zero_counts: i32,
     /// Motor torque command scale, N m per DAC count.
     pub torque_nm_per_count: f64,
+}
+
+fn unit_gain() -> f64 {
+    1.0
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref, clippy::float_cmp)]
+fn is_unit_gain(g: &f64) -> bool {
+    *g == 1.0
 }
 
 impl Calibration {
@@ -175,22 +191,22 @@ impl Calibration {
     /// String force (N) from force sensor counts of side A (`b == false`) or B.
     #[inline]
     pub fn force(&self, counts: i32, b: bool) -> f64 {
-        let zero = if b {
-            self.force_b_zero_counts
+        let (zero, gain) = if b {
+            (self.force_b_zero_counts, self.force_b_gain)
         } else {
-            self.force_a_zero_counts
+            (self.force_a_zero_counts, self.force_a_gain)
         };
-        (f64::from(counts) - f64::from(zero)) * self.force_newtons_per_count
+        (f64::from(counts) - f64::from(zero)) * self.force_newtons_per_count / gain
     }
     /// Force sensor counts for a force (N): the inverse of [`Calibration::force`].
     #[inline]
     pub fn force_counts(&self, force: f64, b: bool) -> i32 {
-        let zero = if b {
-            self.force_b_zero_counts
+        let (zero, gain) = if b {
+            (self.force_b_zero_counts, self.force_b_gain)
         } else {
-            self.force_a_zero_counts
+            (self.force_a_zero_counts, self.force_a_gain)
         };
-        saturate_i32((force / self.force_newtons_per_count).round() + f64::from(zero))
+        saturate_i32((force * gain / self.force_newtons_per_count).round() + f64::from(zero))
     }
     /// Joint angle (rad) from joint sensor counts.
     #[inline]
@@ -439,6 +455,14 @@ impl RigParams {
         let cal = &self.calibration;
         c.positive("calibration.encoder_counts_per_rev", cal.encoder_counts_per_rev);
         c.positive("calibration.force_newtons_per_count", cal.force_newtons_per_count);
+        for (key, gain) in [
+            ("calibration.force_a_gain", cal.force_a_gain),
+            ("calibration.force_b_gain", cal.force_b_gain),
+        ] {
+            if !(gain.is_finite() && (0.5..=2.0).contains(&gain)) {
+                c.fail(key, "must be within 0.5..2 (a sensor's gain error)");
+            }
+        }
         c.positive("calibration.joint_rad_per_count", cal.joint_rad_per_count);
         c.positive("calibration.torque_nm_per_count", cal.torque_nm_per_count);
         if cal.torque_nm_per_count > 0.0 && m.torque_max_nm / cal.torque_nm_per_count > f64::from(i32::MAX) {

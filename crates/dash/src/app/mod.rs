@@ -163,6 +163,8 @@ pub struct App {
     pub io: Option<IoStatus>,
     /// Newest process table, and when it arrived (ns).
     pub processes: Option<(ProcessTable, u64)>,
+    /// The rig file vsj-io runs on, read when its pid changes (`None`: unknown).
+    pub rig_file: Option<(u32, crate::status::RigFile)>,
     /// Latest health report per pid, and when each arrived (ns).
     pub health: Vec<(Health, u64)>,
     /// The setpoint in effect.
@@ -211,6 +213,7 @@ impl App {
             truth: None,
             io: None,
             processes: None,
+            rig_file: None,
             health: Vec::new(),
             active: None,
             control,

@@ -52,6 +52,14 @@ impl App {
                 }
             }
         }
+        if let Some(io) = new
+            .processes()
+            .iter()
+            .find(|e| e.role() == Ok(vsj_bus::ProcessRole::Io) && e.pid != 0)
+            && self.rig_file.as_ref().is_none_or(|(pid, _)| *pid != io.pid)
+        {
+            self.rig_file = crate::status::rig_file_of(io.pid).map(|f| (io.pid, f));
+        }
         self.processes = Some((new, snap.now_ns));
         self.dirty = true;
     }

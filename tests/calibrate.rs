@@ -1,0 +1,210 @@
+//! Issue 14, end to end: `vsj calibrate` on the simulator with a plant that differs from
+//! the rig file (string stiffness K +10 %, damping b0 +33 %, force sensor A reading
+//! 0.3 N high), sensor noise on, the simulator in lockstep.
+//! - Before: Table I is off by the mismatch (identified about 10 % above commanded).
+//! - The fit finds K within 1 % and sensor A's offset within 0.1 N, and writes a
+//!   calibrated rig file that loads, with a header saying what was fitted.
+//! - After, on a stack restarted with the calibrated file: commanded equals identified
+//!   within 1 % at 5, 7, 10 and 13 N m/rad, the damping within 10 % of the plant's, and
+//!   the force-model estimate within 1 % of the truth while holding.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::*;
+use serde_json::Value;
+
+const STIFFNESSES: [f64; 4] = [5.0, 7.0, 10.0, 13.0];
+
+/// `text` with `key = <old>` in `[table]` replaced by `key = value` (comments dropped).
+fn set_key(text: &str, table: &str, key: &str, value: &str) -> String {
+    let mut out = String::new();
+    let mut in_table = false;
+    let mut done = false;
+    for line in text.lines() {
+        let t = line.trim_start();
+        if t.starts_with('[') {
+            in_table = t.trim_end().trim_end_matches(|c: char| c != ']') == format!("[{table}]");
+        }
+        if in_table && !done && t.split('=').next().is_some_and(|k| k.trim() == key) {
+            out.push_str(&format!("{key} = {value}\n"));
+            done = true;
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    assert!(done, "no {key} in [{table}]");
+    out
+}
+
+/// The plant's rig file and simulator file, and a launch file that runs the simulator
+/// in lockstep on them.
+fn mismatched_plant(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).expect("test dir");
+    let rig = std::fs::read_to_string(config("rig.toml")).expect("rig.toml");
+    let rig = set_key(&rig, "strings", "stiffness_n", "3300.0");
+    let rig = set_key(&rig, "damping", "b0_nms", "0.012");
+    let plant = dir.join("plant.toml");
+    std::fs::write(&plant, rig).expect("plant file");
+    let sim = std::fs::read_to_string(config("sim.toml")).expect("sim.toml");
+    let sim = set_key(&sim, "force_sensor", "bias_a_n", "0.3");
+    let sim_path = dir.join("sim.toml");
+    std::fs::write(&sim_path, sim).expect("sim file");
+    let launch = std::fs::read_to_string(config("launch.toml")).expect("launch.toml");
+    let marker = "args = [\"--rig\", \"{rig}\", \"--sim\", \"{launch_dir}/sim.toml\"]";
+    assert!(launch.contains(marker), "launch.toml layout changed");
+    let launch = launch
+        .replace(
+            marker,
+            &format!(
+                "args = [\"--rig\", \"{{rig}}\", \"--sim\", \"{}\", \"--plant\", \"{}\", \"--lockstep\"]",
+                sim_path.display(),
+                plant.display()
+            ),
+        )
+        .replace("{launch_dir}", &config("").display().to_string());
+    let path = dir.join("launch.toml");
+    std::fs::write(&path, launch).expect("launch file");
+    path
+}
+
+fn up_and_settled(instance: vsj_bus::Instance, launch: &Path, rig: &Path) -> Stack {
+    let mut stack = Stack::start_on_rig(instance, launch, rig);
+    let long = Duration::from_secs(60);
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        long,
+    );
+    wait_for(long, "the joint held at start-up", || {
+        let s = stack.status()?;
+        (s["truth"]["motor_a_enabled"] == true && s["truth"]["theta_j"].as_f64()?.abs() < 0.01).then_some(())
+    });
+    stack
+}
+
+fn json(out: &std::process::Output, what: &str) -> Value {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{what}: not JSON ({e})"))
+}
+
+fn num(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("no number at {path:?} in {v}"))
+}
+
+#[test]
+fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
+    let work = std::env::temp_dir().join(format!("vsj-test-calibrate-{}", std::process::id()));
+    let launch = mismatched_plant(&work);
+    let stiffness = STIFFNESSES.map(|k| k.to_string()).join(",");
+    let calibrated = work.join("rig-calibrated.toml");
+
+    // Before, and the fit.
+    let stack = up_and_settled(vsj_bus::Instance::unique("calib"), &launch, &config("rig.toml"));
+    let out = vsj(
+        &[
+            "calibrate",
+            "--json",
+            "--stiffness",
+            &stiffness,
+            "--rig-out",
+            &calibrated.display().to_string(),
+            "--out",
+            &work.join("report").display().to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        Duration::from_secs(400),
+    );
+    drop(stack);
+    let r = json(&out, "vsj calibrate");
+    let tests = r["tests"].as_array().expect("tests");
+    assert_eq!(tests.len(), STIFFNESSES.len());
+    for t in tests {
+        let (c, k) = (num(t, &["commanded_stiffness"]), num(t, &["k_j"]));
+        eprintln!(
+            "before: commanded {c} identified {k:.4} ({:+.2} %)",
+            100.0 * (k - c) / c
+        );
+        assert!(
+            k > 1.05 * c,
+            "before calibration the plant's stiffer strings show: {k} for {c}"
+        );
+    }
+    let fit = &r["fit"];
+    eprintln!("fit: {}", serde_json::to_string_pretty(fit).unwrap_or_default());
+    let k = num(fit, &["string_stiffness_n", "value"]);
+    assert!(fit["string_stiffness_n"]["determined"] == true, "{fit}");
+    assert!((k / 3300.0 - 1.0).abs() < 0.01, "K fitted {k} N, plant 3300 N");
+    let b0 = num(fit, &["b0_nms", "value"]);
+    assert!((b0 / 0.012 - 1.0).abs() < 0.1, "damping b0 fitted {b0}, plant 0.012");
+    let offset = num(fit, &["force_a_offset_n", "value"]);
+    assert!(fit["force_a_offset_n"]["determined"] == true, "{fit}");
+    assert!(
+        (offset - 0.3).abs() < 0.1,
+        "force sensor A offset {offset} N, plant 0.3 N"
+    );
+    let text = std::fs::read_to_string(&calibrated).expect("the calibrated rig file");
+    assert!(text.starts_with("# Calibrated by `vsj calibrate`"), "{text}");
+    assert!(work.join("report").join("report.md").is_file());
+
+    // After: the stack on the calibrated file, Table I again.
+    let mut stack = up_and_settled(vsj_bus::Instance::unique("calib2"), &launch, &calibrated);
+    let out = vsj(
+        &[
+            "--rig",
+            &calibrated.display().to_string(),
+            "identify",
+            "table",
+            "--json",
+            "--stiffness",
+            &stiffness,
+            "--out",
+            &work.join("after").display().to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        Duration::from_secs(400),
+    );
+    let after = json(&out, "vsj identify table");
+    for t in after["experiments"].as_array().expect("experiments") {
+        let (c, k) = (num(t, &["commanded_stiffness"]), num(t, &["k_j"]));
+        let (b, b_true) = (num(t, &["b_j"]), num(t, &["true_damping"]));
+        eprintln!(
+            "after: commanded {c} identified {k:.4} ({:+.2} %), damping {b:.4} against the plant's {b_true:.4}",
+            100.0 * (k - c) / c
+        );
+        assert!((k / c - 1.0).abs() < 0.01, "after calibration: identified {k} for {c}");
+        assert!(
+            (b / b_true - 1.0).abs() < 0.1,
+            "damping {b} against the plant's {b_true}"
+        );
+    }
+    // Holding at the last setpoint: the force model against the truth.
+    let s = wait_for(Duration::from_secs(30), "a held joint", || {
+        let s = stack.status()?;
+        let f = s["stiffness"]["force_model"].as_f64()?;
+        let t = s["truth"]["stiffness"].as_f64()?;
+        (s["truth"]["omega_j"].as_f64()?.abs() < 1e-3).then_some((f, t))
+    });
+    eprintln!("holding: force model {:.4}, truth {:.4}", s.0, s.1);
+    assert!(
+        (s.0 / s.1 - 1.0).abs() < 0.01,
+        "force model {} against the truth {}",
+        s.0,
+        s.1
+    );
+    drop(stack);
+    let _ = std::fs::remove_dir_all(&work);
+}
