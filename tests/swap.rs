@@ -99,7 +99,10 @@ fn pid_of(status: &Value, name: &str) -> u32 {
 
 /// A held joint: the stack up, at `deg` and `k`, settled.
 fn held_stack(tag: &str, deg: f64, k: f64) -> (Stack, Recorder) {
-    let mut stack = Stack::start(tag, &lockstep_launch());
+    // Free-running: these tests judge held cycles against the run's background, and a
+    // lockstep simulator's pauses shift the frames' arrival grid under vsj-io's and the
+    // controller's waits.
+    let mut stack = Stack::start(tag, &config("launch.toml"));
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
         Duration::from_secs(60),
