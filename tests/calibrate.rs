@@ -208,3 +208,66 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
     drop(stack);
     let _ = std::fs::remove_dir_all(&work);
 }
+
+/// The same calibration on a plant equal to the rig file: no parameter moves by more than
+/// its own 95 % interval, give or take chance: one in twenty would by chance alone, and
+/// there are seven, so the bound is two intervals for K and three for the others (each
+/// printed beside its interval).
+#[test]
+fn a_plant_equal_to_the_rig_file_is_left_as_it_is() {
+    let work = std::env::temp_dir().join(format!("vsj-test-calibrate-same-{}", std::process::id()));
+    std::fs::create_dir_all(&work).expect("test dir");
+    let calibrated = work.join("rig-calibrated.toml");
+    let stack = up_and_settled(
+        vsj_bus::Instance::unique("calibsame"),
+        &lockstep_launch(),
+        &config("rig.toml"),
+    );
+    let out = vsj(
+        &[
+            "calibrate",
+            "--json",
+            "--stiffness",
+            "5,9,13",
+            "--rig-out",
+            &calibrated.display().to_string(),
+            "--out",
+            &work.join("report").display().to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        Duration::from_secs(400),
+    );
+    drop(stack);
+    let r = json(&out, "vsj calibrate");
+    let fit = &r["fit"];
+    for (name, widths) in [
+        ("string_stiffness_n", 2.0),
+        ("b0_nms", 3.0),
+        ("per_newton_nms", 3.0),
+        ("force_a_gain", 3.0),
+        ("force_a_offset_n", 3.0),
+        ("force_b_gain", 3.0),
+        ("force_b_offset_n", 3.0),
+    ] {
+        let p = &fit[name];
+        let (nominal, value) = (num(p, &["nominal"]), num(p, &["value"]));
+        eprintln!(
+            "{name}: {nominal} -> {value} ± {} (determined {})",
+            p["ci95"], p["determined"]
+        );
+        if p["determined"] == true {
+            let ci = num(p, &["ci95"]);
+            assert!(
+                (value - nominal).abs() <= widths * ci,
+                "{name} moved from {nominal} to {value}, more than {widths} x its interval {ci}"
+            );
+        } else {
+            assert_eq!(
+                value, nominal,
+                "{name} is not determined: it keeps the rig file's value"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&work);
+}

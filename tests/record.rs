@@ -404,6 +404,17 @@ fn recording_costs_the_loop_no_missed_deadline() {
         v.sort_unstable();
         v
     };
+    // The same, pair by pair in time order (each window with the recorder beside the one
+    // without that followed it).
+    let rate_in = |w: &std::ops::Range<u64>| -> f64 {
+        let cycles = timings.iter().filter(|t| w.contains(&t.seq)).count().max(1);
+        events.iter().filter(|e| w.contains(&e[0])).count() as f64 / cycles as f64
+    };
+    let worse_with = with
+        .iter()
+        .zip(&without)
+        .filter(|(w, wo)| rate_in(w) > rate_in(wo))
+        .count();
     let (rec_w, quiet_w) = (per_window(&with), per_window(&without));
     let trimmed = |v: &[(usize, usize)]| -> (usize, usize) {
         v[..v.len() - 1]
@@ -421,10 +432,20 @@ fn recording_costs_the_loop_no_missed_deadline() {
         rec_cycles > 10_000 && quiet_cycles > 10_000,
         "{rec_cycles} / {quiet_cycles}"
     );
+    // A cost shows as more events than the background allows *and* in (nearly) every
+    // pair: a host whose steal comes in bursts of seconds (CI: 2 s windows of 1300 to
+    // 2400 cycles) can exceed a Poisson allowance on its own, but not side with the
+    // recorder in 7 of 8 pairs (a sign test: 3.5 % by chance).
+    eprintln!(
+        "pairs in which the window with the recorder had more hold events: {worse_with} of {}",
+        with.len()
+    );
     assert!(
-        rec_events <= allowed,
+        rec_events <= allowed || worse_with < 7,
         "missed cycles while recording: {rec_events} events in {rec_cycles} cycles (without: {quiet_events} in \
-         {quiet_cycles} cycles, allowed {allowed}); per window {rec_w:?} vs {quiet_w:?}"
+         {quiet_cycles} cycles, allowed {allowed}), and more with the recorder in {worse_with} of {} pairs; per \
+         window {rec_w:?} vs {quiet_w:?}",
+        with.len()
     );
 }
 

@@ -7,6 +7,11 @@
 //! shows that the torque never exceeds the hold law's limit during the transient and no
 //! motor is driven more than 0.5 rad from where it was. Each test prints its peak torque
 //! and motion (`cargo test --release --test safety -- --nocapture`).
+//!
+//! The fault tests run the simulator in lockstep (docs/architecture.md): they judge what
+//! vsj-io does with the fault, and a host stall during the transient would otherwise
+//! add a watchdog trip of its own (CI: full torque in the window after a stall). The
+//! watchdog's own timing is io_faults.rs's, on the free-running rig.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -246,7 +251,7 @@ fn sleep_ms(ms: u64) {
 
 #[test]
 fn a_sensor_fault_with_a_bogus_reading_freezes_then_re_enables_gently() {
-    let stack = driving_stack("safesensor", &config("launch.toml"));
+    let stack = driving_stack("safesensor", &lockstep_launch());
     let rec = Recorder::start(&stack.instance);
     let t0 = monotonic_ns();
     // The rig flags SENSOR_FAULT and reports encoder_a = 0 for 0.55 s.
@@ -256,9 +261,18 @@ fn a_sensor_fault_with_a_bogus_reading_freezes_then_re_enables_gently() {
     let r = rec.finish();
     // The transient: the fault (550 ms, torques frozen) and the re-enable after it (50 ms
     // of hold law) with the controller's first cycles; the rest of the window is the
-    // loop as usual on this host (printed, not judged).
-    assert_gentle_in("sensor fault (700 ms)", &r, t0, t0 + 700_000_000);
-    let rest = r.transient(t0 + 700_000_000, t1);
+    // loop as usual on this host (printed, not judged). It starts with the first frame
+    // the rig flagged: `vsj fault` is a process of its own, and on a loaded host the
+    // request reaches the simulator a while after the test started it (CI: the window
+    // from the call held 50 ms of the controller's ordinary full-torque driving).
+    let t_fault = r
+        .samples
+        .iter()
+        .find(|(t, s)| *t >= t0 && s.rig_flags & vsj_wire::StatusFlags::SENSOR_FAULT.bits() != 0)
+        .map(|(t, _)| *t)
+        .expect("a frame flagged SENSOR_FAULT");
+    assert_gentle_in("sensor fault (700 ms)", &r, t_fault, t_fault + 700_000_000);
+    let rest = r.transient(t_fault + 700_000_000, t1);
     eprintln!(
         "after it: peak torque {:.3} N m, motion {:.3} rad",
         rest.peak_torque_nm, rest.motion_rad
@@ -287,7 +301,7 @@ fn a_sensor_fault_with_a_bogus_reading_freezes_then_re_enables_gently() {
 
 #[test]
 fn a_rig_restart_under_a_running_stack_re_enables_from_the_hold_law() {
-    let stack = driving_stack("saferestart", &config("launch.toml"));
+    let stack = driving_stack("saferestart", &lockstep_launch());
     let rec = Recorder::start(&stack.instance);
     let t0 = monotonic_ns();
     fault(&stack, &["--restart"]);
@@ -323,7 +337,7 @@ fn a_rig_restart_under_a_running_stack_re_enables_from_the_hold_law() {
 
 #[test]
 fn an_e_stop_keeps_the_motors_off_after_release_until_vsj_arm() {
-    let stack = driving_stack("safeestop", &config("launch.toml"));
+    let stack = driving_stack("safeestop", &lockstep_launch());
     let rec = Recorder::start(&stack.instance);
     let t_press = monotonic_ns();
     fault(&stack, &["--estop", "press"]);
@@ -342,11 +356,20 @@ fn an_e_stop_keeps_the_motors_off_after_release_until_vsj_arm() {
     sleep_ms(1000);
     let t_end = monotonic_ns();
     let r = rec.finish();
-    // Motors off from shortly after the press until the arm (a frame or two in flight).
-    let off_from = t_press + 50_000_000;
+    // Motors off from shortly after the rig reports the press until the arm (a frame or
+    // two in flight). The press is a `vsj fault` process: on a loaded host it reaches the
+    // simulator a while after the test started it (CI: more than 50 ms).
+    let pressed = r
+        .samples
+        .iter()
+        .find(|(t, s)| *t >= t_press && s.rig_flags & vsj_wire::StatusFlags::ESTOP.bits() != 0)
+        .map(|(t, _)| *t)
+        .expect("a frame flagged ESTOP");
+    let off_from = pressed + 5_000_000;
     let on_before_arm = r.motors_on(off_from, t_arm);
     eprintln!(
-        "e-stop: motors on in {on_before_arm} frames between press+50 ms and `vsj arm` ({:.1} s after release)",
+        "e-stop: reported {:.1} ms after the request; motors on in {on_before_arm} frames between that + 5 ms and `vsj arm` ({:.1} s after release)",
+        (pressed - t_press) as f64 * 1e-6,
         (t_arm - t_release) as f64 * 1e-9
     );
     assert_eq!(

@@ -99,10 +99,10 @@ fn pid_of(status: &Value, name: &str) -> u32 {
 
 /// A held joint: the stack up, at `deg` and `k`, settled.
 fn held_stack(tag: &str, deg: f64, k: f64) -> (Stack, Recorder) {
-    // Free-running: these tests judge held cycles against the run's background, and a
-    // lockstep simulator's pauses shift the frames' arrival grid under vsj-io's and the
-    // controller's waits.
-    let mut stack = Stack::start(tag, &config("launch.toml"));
+    // In lockstep: these tests judge the joint through kills and swaps, which a host
+    // stall of a free-running rig moves by itself (CI: 20.9 deg when the rig's watchdog
+    // tripped); the held cycles are judged against the same run's background.
+    let mut stack = Stack::start(tag, &lockstep_launch());
     stack.wait_running(
         &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
         Duration::from_secs(60),
