@@ -5,7 +5,7 @@
 //! - in lockstep the rig's watchdog never trips, rig time stands still while the host
 //!   does, and the joint stays where it was held;
 //! - free-running, the same freezes trip it: the simulator is a rig, and that is what a
-//!   rig does (which the safety tests rely on).
+//!   rig does (which the watchdog tests of io_faults.rs rely on).
 
 mod common;
 
