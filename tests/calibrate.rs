@@ -95,6 +95,27 @@ fn json(out: &std::process::Output, what: &str) -> Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{what}: not JSON ({e})"))
 }
 
+/// `vsj calibrate --json` on `stack` (stopped afterwards): its result.
+fn calibrate(stack: Stack, stiffness: &str, rig_out: &Path, report: &Path) -> Value {
+    let out = vsj(
+        &[
+            "calibrate",
+            "--json",
+            "--stiffness",
+            stiffness,
+            "--rig-out",
+            &rig_out.display().to_string(),
+            "--out",
+            &report.display().to_string(),
+            "--instance",
+            stack.instance.as_str(),
+        ],
+        Duration::from_secs(400),
+    );
+    drop(stack);
+    json(&out, "vsj calibrate")
+}
+
 fn num(v: &Value, path: &[&str]) -> f64 {
     let mut x = v;
     for p in path {
@@ -112,23 +133,7 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
 
     // Before, and the fit.
     let stack = up_and_settled(vsj_bus::Instance::unique("calib"), &launch, &config("rig.toml"));
-    let out = vsj(
-        &[
-            "calibrate",
-            "--json",
-            "--stiffness",
-            &stiffness,
-            "--rig-out",
-            &calibrated.display().to_string(),
-            "--out",
-            &work.join("report").display().to_string(),
-            "--instance",
-            stack.instance.as_str(),
-        ],
-        Duration::from_secs(400),
-    );
-    drop(stack);
-    let r = json(&out, "vsj calibrate");
+    let r = calibrate(stack, &stiffness, &calibrated, &work.join("report"));
     let tests = r["tests"].as_array().expect("tests");
     assert_eq!(tests.len(), STIFFNESSES.len());
     for t in tests {
@@ -223,23 +228,7 @@ fn a_plant_equal_to_the_rig_file_is_left_as_it_is() {
         &lockstep_launch(),
         &config("rig.toml"),
     );
-    let out = vsj(
-        &[
-            "calibrate",
-            "--json",
-            "--stiffness",
-            "5,9,13",
-            "--rig-out",
-            &calibrated.display().to_string(),
-            "--out",
-            &work.join("report").display().to_string(),
-            "--instance",
-            stack.instance.as_str(),
-        ],
-        Duration::from_secs(400),
-    );
-    drop(stack);
-    let r = json(&out, "vsj calibrate");
+    let r = calibrate(stack, "5,9,13", &calibrated, &work.join("report"));
     let fit = &r["fit"];
     for (name, widths) in [
         ("string_stiffness_n", 2.0),
