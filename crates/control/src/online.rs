@@ -57,31 +57,6 @@ impl OnlineState {
             OnlineState::NotExcited => 4,
         }
     }
-
-    /// From a wire code; `None` for an unknown one.
-    #[must_use]
-    pub fn from_code(code: u8) -> Option<OnlineState> {
-        Some(match code {
-            0 => OnlineState::Filling,
-            1 => OnlineState::Valid,
-            2 => OnlineState::MotorsMoving,
-            3 => OnlineState::RangeTooWide,
-            4 => OnlineState::NotExcited,
-            _ => return None,
-        })
-    }
-
-    /// Its name, as `vsj status` shows it.
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            OnlineState::Filling => "filling",
-            OnlineState::Valid => "valid",
-            OnlineState::MotorsMoving => "motors-moving",
-            OnlineState::RangeTooWide => "range-too-wide",
-            OnlineState::NotExcited => "not-excited",
-        }
-    }
 }
 
 /// The online estimate.
@@ -388,10 +363,5 @@ mod tests {
         est.reset();
         assert_eq!(est.estimate().state, OnlineState::Filling);
         assert!(!est.estimate().valid);
-        assert_eq!(
-            OnlineState::from_code(OnlineState::NotExcited.code()),
-            Some(OnlineState::NotExcited)
-        );
-        assert_eq!(OnlineState::from_code(9), None);
     }
 }

@@ -129,3 +129,40 @@ pub fn run(instance: &Instance, rig: &RigParams) -> Result<(), crate::NodeError>
     health.set_state(HealthState::Stopping);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use vsj_bus::StiffnessEstimate;
+    use vsj_control::OnlineState;
+
+    /// The estimator's states and the bus's codes and names are one table.
+    #[test]
+    fn online_states_have_the_bus_codes_and_names() {
+        for (state, code, name) in [
+            (OnlineState::Filling, StiffnessEstimate::ONLINE_FILLING, "filling"),
+            (OnlineState::Valid, StiffnessEstimate::ONLINE_OK, "valid"),
+            (
+                OnlineState::MotorsMoving,
+                StiffnessEstimate::ONLINE_MOTORS_MOVING,
+                "motors-moving",
+            ),
+            (
+                OnlineState::RangeTooWide,
+                StiffnessEstimate::ONLINE_RANGE_TOO_WIDE,
+                "range-too-wide",
+            ),
+            (
+                OnlineState::NotExcited,
+                StiffnessEstimate::ONLINE_NOT_EXCITED,
+                "not-excited",
+            ),
+        ] {
+            assert_eq!(state.code(), code, "{state:?}");
+            let e = StiffnessEstimate {
+                online_state: code,
+                ..StiffnessEstimate::default()
+            };
+            assert_eq!(e.online_state_name(), name);
+        }
+    }
+}
