@@ -167,6 +167,9 @@ const MAX_SLOT_GAP: u64 = 1_000;
 struct Samples<'a> {
     sensors: &'a Subscriber<SensorSample>,
     waiter: &'a mut Waiter,
+    /// Connected to new subscribers while no sample is in (the slack), so that a
+    /// recorder or a dashboard subscribing does not make the mappings inside a cycle.
+    torque: &'a Publisher<TorqueCommand>,
 }
 
 impl WaitSource for Samples<'_> {
@@ -177,7 +180,13 @@ impl WaitSource for Samples<'_> {
         // Older queued samples are past their deadline: only the newest is answered. A
         // stale one (vsj-io published it but answers a newer frame) is no cycle: the newer
         // sample follows at once.
-        Ok(self.sensors.latest()?.filter(|s| !s.has_io_flag(SensorSample::STALE)))
+        let newest = self.sensors.latest()?.filter(|s| !s.has_io_flag(SensorSample::STALE));
+        if newest.is_none()
+            && let Err(e) = self.torque.update_connections()
+        {
+            tracing::debug!("torque publisher connections: {e}");
+        }
+        Ok(newest)
     }
 
     fn fds(&mut self) -> &mut [libc::pollfd] {
@@ -437,6 +446,7 @@ impl ControllerNode {
             let mut source = Samples {
                 sensors: &self.sensors,
                 waiter: &mut self.waiter,
+                torque: &self.torque,
             };
             let (s, arrival) = match self.cycle_wait.wait(&mut source, timeout)? {
                 Waited::Interrupted => {

@@ -195,8 +195,12 @@ impl<C: WaitClock> CycleWaiter<C> {
         if self.shutdown() {
             return Ok(Waited::Interrupted);
         }
+        // Stamped when `take` returned, not when it was called: a read can block inside
+        // the kernel until the item is readable (a tty read waits for the kernel's
+        // flush of the driver's buffer, 200-300 us when the worker that does it waits
+        // for a CPU), and that time is not the item's.
         if let Some(item) = source.take()? {
-            return Ok(self.found(item, start, Caught::OnWake));
+            return Ok(self.found(item, self.clock.now_ns(), Caught::OnWake));
         }
         match self.policy.mode {
             WaitMode::Event => {}
@@ -258,7 +262,7 @@ impl<C: WaitClock> CycleWaiter<C> {
                         .max(due.saturating_sub(now))
                         + 1,
                 );
-                return Ok(Some(self.found(item, now, Caught::OnWake)));
+                return Ok(Some(self.found(item, self.clock.now_ns(), Caught::OnWake)));
             }
             if now >= limit {
                 return Ok(Some(Waited::Timeout));
@@ -306,7 +310,7 @@ impl<C: WaitClock> CycleWaiter<C> {
             return Ok(Waited::Interrupted);
         }
         if let Some(item) = source.take()? {
-            return Ok(self.found(item, start, Caught::OnWake));
+            return Ok(self.found(item, self.clock.now_ns(), Caught::OnWake));
         }
         if self.policy.mode != WaitMode::Event {
             let until = start

@@ -202,3 +202,59 @@ fn a_silent_source_is_not_polled_for_longer_than_the_bounds() {
     assert!(per_wait <= 900 * US, "polled {per_wait} ns per silent wait");
     assert!(world.borrow().now > 200 * MS + 10 * 20 * MS - MS);
 }
+
+/// A source whose read blocks while the item is in flight: `take` called less than
+/// `FLUSH_NS` before an arrival returns it at the arrival (a tty read waits for the
+/// kernel to flush the driver's buffer), earlier calls find nothing.
+struct BlockingRead(SimSource);
+
+const FLUSH_NS: u64 = 300 * US;
+
+impl WaitSource for BlockingRead {
+    type Item = usize;
+    type Error = WaitError;
+    fn take(&mut self) -> Result<Option<usize>, WaitError> {
+        let mut w = self.0.world.borrow_mut();
+        w.now += 200;
+        match w.arrivals.get(w.next) {
+            Some(&a) if a <= w.now.saturating_add(FLUSH_NS) => {
+                w.now = w.now.max(a);
+                w.next += 1;
+                Ok(Some(w.next - 1))
+            }
+            _ => Ok(None),
+        }
+    }
+    fn fds(&mut self) -> &mut [libc::pollfd] {
+        self.0.fds_mut()
+    }
+    fn clear(&mut self) -> Result<(), WaitError> {
+        Ok(())
+    }
+}
+
+impl SimSource {
+    fn fds_mut(&mut self) -> &mut [libc::pollfd] {
+        &mut self.fds
+    }
+}
+
+#[test]
+fn an_item_is_never_stamped_before_the_read_that_returned_it() {
+    for mode in [WaitMode::Event, WaitMode::Spin, WaitMode::Hybrid] {
+        let times = punctual(300);
+        let (world, src, clock) = world(times.clone(), 0);
+        let mut src = BlockingRead(src);
+        let mut w = CycleWaiter::with_clock(WaitPolicy::new(mode), Duration::from_millis(1), clock);
+        for (k, &t) in times.iter().enumerate() {
+            match w.wait(&mut src, Duration::from_millis(100)).expect("waits") {
+                Waited::Item(i, a) => {
+                    assert_eq!(i, k, "{mode}");
+                    assert!(a.at_ns >= t, "{mode}: item {k} readable at {t}, stamped {}", a.at_ns);
+                    w.arrived(a, 1);
+                }
+                other => panic!("{mode}: wait {k}: {other:?} at {}", world.borrow().now),
+            }
+        }
+    }
+}
