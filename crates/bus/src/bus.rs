@@ -65,6 +65,7 @@ fn init_logging() {
 /// and root directory.
 pub(crate) fn config_for(instance: &Instance) -> Result<Config, OpenError> {
     init_logging();
+    crate::wait::sys::install_shutdown_latch();
     let mut config = Config::default();
     let prefix = instance.prefix();
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| OpenError::Config {

@@ -111,6 +111,7 @@ pub use types::{
     SimFault, SimTruth, StiffnessEstimate, SwapRequest, SwapStatus, TorqueCommand, WaitReport,
 };
 pub use wait::slow_wake::{SLOW_WAKE_ENV, slow_wake};
+pub use wait::sys::install_shutdown_latch;
 pub use wait::{
     Arrival, Caught, CycleWaiter, Pacer, SPIN_LIMIT_ENV, WAIT_ENV, WaitConfigError, WaitMode, WaitOutcome, WaitPolicy,
     WaitSource, WaitStats, Waited, Waiter,

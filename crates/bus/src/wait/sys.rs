@@ -19,12 +19,43 @@ pub enum Woke {
     Signal,
 }
 
-/// Whether SIGINT or SIGTERM has arrived, without a system call: reads (and latches)
-/// what iceoryx2's signal handler recorded. Cheap enough for every turn of a spin.
+/// Installs this process's SIGINT/SIGTERM latch (once; later calls do nothing): a
+/// handler that sets the shutdown latch itself, chained before iceoryx2's.
+///
+/// iceoryx2 keeps only the *last* signal, in one slot that it also clears while it
+/// creates shared memory (`SignalHandler::call_and_fetch` around a memset) and when
+/// it is read. A SIGTERM that arrived while a process was still opening its ports was
+/// lost that way (measured: `vsj record` given SIGINT 2 s after its start on a loaded
+/// host recorded on for 9 minutes). [`Bus::open`](crate::Bus::open) calls this; so
+/// does every poll for a signal.
+pub fn install_shutdown_latch() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // iceoryx2's handler first (it installs itself on first use), so that ours
+        // chains to it rather than being replaced by it; a signal already in its slot
+        // is latched.
+        if SignalHandler::termination_requested() {
+            request_shutdown();
+        }
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            #[allow(unsafe_code)]
+            // SAFETY: the action only stores to an atomic, which is async-signal-safe;
+            // it allocates nothing and takes no lock.
+            let registered = unsafe { signal_hook::low_level::register(signal, request_shutdown) };
+            if let Err(e) = registered {
+                tracing::warn!("cannot install the handler for signal {signal}: {e}; iceoryx2's alone will see it");
+            }
+        }
+    });
+}
+
+/// Whether SIGINT or SIGTERM has arrived, without a system call: reads the latch
+/// (and what iceoryx2's signal handler recorded). Cheap enough for every turn of a spin.
 pub(crate) fn poll_signals() -> bool {
     if shutdown_requested() {
         return true;
     }
+    install_shutdown_latch();
     if SignalHandler::termination_requested() {
         request_shutdown();
     }
