@@ -4,9 +4,11 @@
 //! - Before: Table I is off by the mismatch (identified about 10 % above commanded).
 //! - The fit finds K within 1 % and sensor A's offset within 0.1 N, and writes a
 //!   calibrated rig file that loads, with a header saying what was fitted.
+//! - `--verify`, in the same command: commanded equals identified within 1 %.
 //! - After, on a stack restarted with the calibrated file: commanded equals identified
-//!   within 1 % at 5, 7, 10 and 13 N m/rad, the damping within 10 % of the plant's, and
-//!   the force-model estimate within 1 % of the truth while holding.
+//!   within 1 % at 5, 7, 10 and 13 N m/rad (and within 0.5 % of what `--verify`
+//!   measured), the damping within 10 % of the plant's, and the force-model estimate
+//!   within 1 % of the truth while holding.
 
 mod common;
 
@@ -95,23 +97,26 @@ fn json(out: &std::process::Output, what: &str) -> Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{what}: not JSON ({e})"))
 }
 
-/// `vsj calibrate --json` on `stack` (stopped afterwards): its result.
-fn calibrate(stack: Stack, stiffness: &str, rig_out: &Path, report: &Path) -> Value {
-    let out = vsj(
-        &[
-            "calibrate",
-            "--json",
-            "--stiffness",
-            stiffness,
-            "--rig-out",
-            &rig_out.display().to_string(),
-            "--out",
-            &report.display().to_string(),
-            "--instance",
-            stack.instance.as_str(),
-        ],
-        Duration::from_secs(400),
-    );
+/// `vsj calibrate --json` (and `--verify` if asked) on `stack` (stopped afterwards):
+/// its result.
+fn calibrate(stack: Stack, stiffness: &str, rig_out: &Path, report: &Path, verify: bool) -> Value {
+    let (rig_out, report) = (rig_out.display().to_string(), report.display().to_string());
+    let mut args = vec![
+        "calibrate",
+        "--json",
+        "--stiffness",
+        stiffness,
+        "--rig-out",
+        &rig_out,
+        "--out",
+        &report,
+        "--instance",
+        stack.instance.as_str(),
+    ];
+    if verify {
+        args.push("--verify");
+    }
+    let out = vsj(&args, Duration::from_secs(600));
     drop(stack);
     json(&out, "vsj calibrate")
 }
@@ -133,7 +138,7 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
 
     // Before, and the fit.
     let stack = up_and_settled(vsj_bus::Instance::unique("calib"), &launch, &config("rig.toml"));
-    let r = calibrate(stack, &stiffness, &calibrated, &work.join("report"));
+    let r = calibrate(stack, &stiffness, &calibrated, &work.join("report"), true);
     let tests = r["tests"].as_array().expect("tests");
     assert_eq!(tests.len(), STIFFNESSES.len());
     for t in tests {
@@ -160,6 +165,22 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
         (offset - 0.3).abs() < 0.1,
         "force sensor A offset {offset} N, plant 0.3 N"
     );
+    // `--verify`, in the same command: Table I with the motors where the calibrated file
+    // puts them, the stack still on the rig file.
+    let verified = r["verified"].as_array().expect("verified");
+    assert_eq!(verified.len(), STIFFNESSES.len());
+    let mut verified_k = Vec::new();
+    for t in verified {
+        let (c, k) = (num(t, &["commanded_stiffness"]), num(t, &["k_j"]));
+        eprintln!(
+            "verified: commanded {c} identified {k:.4} ({:+.2} %)",
+            100.0 * (k - c) / c
+        );
+        assert!((k / c - 1.0).abs() < 0.01, "--verify: identified {k} for {c}");
+        verified_k.push(k);
+    }
+    let report_md = std::fs::read_to_string(work.join("report").join("report.md")).expect("report.md");
+    assert!(report_md.contains("Table I after calibration, measured"), "{report_md}");
     let text = std::fs::read_to_string(&calibrated).expect("the calibrated rig file");
     assert!(text.starts_with("# Calibrated by `vsj calibrate`"), "{text}");
     assert!(work.join("report").join("report.md").is_file());
@@ -183,6 +204,7 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
         Duration::from_secs(400),
     );
     let after = json(&out, "vsj identify table");
+    let mut after_k: Vec<f64> = Vec::new();
     for t in after["experiments"].as_array().expect("experiments") {
         let (c, k) = (num(t, &["commanded_stiffness"]), num(t, &["k_j"]));
         let (b, b_true) = (num(t, &["b_j"]), num(t, &["true_damping"]));
@@ -191,6 +213,13 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
             100.0 * (k - c) / c
         );
         assert!((k / c - 1.0).abs() < 0.01, "after calibration: identified {k} for {c}");
+        // What `--verify` measured is what the restarted stack gives.
+        let v = verified_k[after_k.len()];
+        assert!(
+            (v / k - 1.0).abs() < 0.005,
+            "--verify gave {v}, the stack on the file {k}"
+        );
+        after_k.push(k);
         assert!(
             (b / b_true - 1.0).abs() < 0.1,
             "damping {b} against the plant's {b_true}"
@@ -228,7 +257,7 @@ fn a_plant_equal_to_the_rig_file_is_left_as_it_is() {
         &lockstep_launch(),
         &config("rig.toml"),
     );
-    let r = calibrate(stack, "5,9,13", &calibrated, &work.join("report"));
+    let r = calibrate(stack, "5,9,13", &calibrated, &work.join("report"), false);
     let fit = &r["fit"];
     for (name, widths) in [
         ("string_stiffness_n", 2.0),

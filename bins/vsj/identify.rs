@@ -85,6 +85,10 @@ pub struct CalibrateArgs {
     /// Overwrite --rig-out if it exists.
     #[arg(long)]
     pub overwrite: bool,
+    /// After the fit, run the release tests again with the motors where the calibrated
+    /// file puts them (the stack keeps running on its own file), and report that Table I.
+    #[arg(long)]
+    pub verify: bool,
     /// Report directory [default: calibrate-<UTC timestamp>].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -211,6 +215,7 @@ pub fn calibrate(rig: &Path, instance: &Instance, a: &CalibrateArgs, out: Output
         "--rig-out {} is the rig file the stack runs on: pass --overwrite to replace it",
         a.rig_out.display()
     );
+    keep_off_the_loops_core();
     let mut lab = Lab::open(instance, params)?;
     let dir = vsj_lab::output_dir(a.out.as_deref(), "calibrate")?;
     let opts = vsj_lab::calibrate::CalibrateOptions {
@@ -219,6 +224,7 @@ pub fn calibrate(rig: &Path, instance: &Instance, a: &CalibrateArgs, out: Output
         rig_file: rig.to_path_buf(),
         out: a.rig_out.clone(),
         overwrite: a.overwrite,
+        verify: a.verify,
     };
     let r = run_safely(&mut lab, |lab| vsj_lab::calibrate::calibrate(lab, &opts, &dir))?;
     out.emit(&r, || {
@@ -231,17 +237,10 @@ pub fn calibrate(rig: &Path, instance: &Instance, a: &CalibrateArgs, out: Output
     })
 }
 
-/// Run an identification command.
-pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Output) -> anyhow::Result<()> {
-    if let IdentifyCommand::Release(a) = cmd
-        && let Some(from) = &a.from
-    {
-        return release_from(rig, from, a, out);
-    }
-    let params = RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?;
-    // An experiment takes part in the loop (it publishes each cycle's reference): keep
-    // it off the loop's core, where vsj-io and the controller poll at real-time priority
-    // (the launch file's "rest" CPUs).
+/// An experiment takes part in the loop (it publishes each cycle's reference): keep it
+/// off the loop's core, where vsj-io and the controller poll at real-time priority (the
+/// launch file's "rest" CPUs).
+fn keep_off_the_loops_core() {
     if let Ok(allowed) = vsj_rt::allowed_cpus() {
         let rest = vsj_launch::Cpus::Group(vsj_launch::CpuGroup::Rest).resolve(&allowed);
         if rest.len() < allowed.len()
@@ -250,6 +249,17 @@ pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Out
             tracing::debug!("cannot keep the experiment off the loop's core: {e}");
         }
     }
+}
+
+/// Run an identification command.
+pub fn identify(rig: &Path, instance: &Instance, cmd: &IdentifyCommand, out: Output) -> anyhow::Result<()> {
+    if let IdentifyCommand::Release(a) = cmd
+        && let Some(from) = &a.from
+    {
+        return release_from(rig, from, a, out);
+    }
+    let params = RigParams::load(rig).with_context(|| format!("rig file {}", rig.display()))?;
+    keep_off_the_loops_core();
     let mut lab = Lab::open(instance, params)?;
     // Each release's line as it completes (the table's and a joint sweep's).
     let each = |r: &vsj_lab::ReleaseResult| {

@@ -16,7 +16,7 @@ use vsj_model::{JointDamping, RigParams};
 use crate::LabError;
 use crate::files::{command_line, timestamp, where_run, write_json, write_text};
 use crate::progress::Progress;
-use crate::release::{ReleaseOptions, ReleaseResult, ReleaseRun, run_release, write_release};
+use crate::release::{ReleaseOptions, ReleaseResult, ReleaseRun, run_release, run_release_on_lab_model, write_release};
 use crate::session::Lab;
 
 /// What `vsj calibrate` does.
@@ -33,6 +33,9 @@ pub struct CalibrateOptions {
     pub out: PathBuf,
     /// Overwrite `out` if it exists (required when it is the input).
     pub overwrite: bool,
+    /// After the fit, run the release tests again with the motors where the calibrated
+    /// file puts them, and report that Table I too.
+    pub verify: bool,
 }
 
 /// The result, as written to `result.json`.
@@ -53,9 +56,12 @@ pub struct CalibrateResult {
     /// The release tests, on the input rig file.
     pub tests: Vec<ReleaseResult>,
     /// The model's stiffness at each test's angles, with the rig file's and with the
-    /// calibrated parameters, N m/rad (the Table I of after, predicted; `--verify` on a
-    /// stack restarted with the new file measures it).
+    /// calibrated parameters, N m/rad (the Table I of after, predicted; `verify`
+    /// measures it).
     pub predicted_after: Vec<f64>,
+    /// With `verify`: the release tests again, with the motors held at the calibrated
+    /// model's angles for each commanded stiffness (empty without).
+    pub verified: Vec<ReleaseResult>,
     /// Report as markdown.
     #[serde(skip)]
     pub markdown: String,
@@ -117,7 +123,24 @@ pub fn calibrate(lab: &mut Lab, opts: &CalibrateOptions, dir: &Path) -> Result<C
         std::fs::create_dir_all(parent).map_err(LabError::file(parent))?;
     }
     write_text(&opts.out, &text)?;
-    let markdown = report(lab, opts, &fitted, &results, &predicted_after);
+    let mut verified = Vec::new();
+    if opts.verify {
+        // The calibrated file as loaded, as the stack would load it.
+        lab.use_rig(params);
+        for (i, &k) in opts.stiffnesses.iter().enumerate() {
+            let mut progress = Progress::new(format!("verify {}/{n}: release {k} N m/rad", i + 1));
+            let run = run_release_on_lab_model(lab, k, &opts.release, &mut progress)?;
+            drop(progress);
+            let sub = dir.join("verify").join(format!("k{k}"));
+            verified.push(write_release(
+                lab,
+                &run,
+                &sub,
+                &format!("Verification test {}: {k} N m/rad on the calibrated file", i + 1),
+            )?);
+        }
+    }
+    let markdown = report(lab, opts, &fitted, &results, &predicted_after, &verified);
     write_text(&dir.join("report.md"), &markdown)?;
     let result = CalibrateResult {
         kind: "calibrate",
@@ -128,6 +151,7 @@ pub fn calibrate(lab: &mut Lab, opts: &CalibrateOptions, dir: &Path) -> Result<C
         fit: fitted,
         tests: results,
         predicted_after,
+        verified,
         markdown,
     };
     write_json(&dir.join("result.json"), &result)?;
@@ -307,6 +331,7 @@ fn report(
     f: &CalibrationFit,
     tests: &[ReleaseResult],
     predicted_after: &[f64],
+    verified: &[ReleaseResult],
 ) -> String {
     let mut o = String::new();
     o.push_str(&format!(
@@ -371,9 +396,49 @@ fn report(
     o.push_str(
         "\n\"model after calibration\" is the calibrated model's stiffness at each test's motor angles: \
          what the identified value is compared with once the stack runs on the new file (which commands \
-         other motor angles for the same stiffness). Run the stack on it (`vsj up --rig FILE`) and \
-         `vsj identify table` or `vsj calibrate --verify` to measure Table I after.\n\nEach test's \
-         report and plots are in its `k<stiffness>` directory.\n",
+         other motor angles for the same stiffness).\n",
+    );
+    if verified.is_empty() {
+        o.push_str(
+            "\nNot verified: `vsj calibrate --verify` measures Table I after, or run the stack on the new \
+             file (`vsj up --rig FILE`) and `vsj identify table`.\n",
+        );
+    } else {
+        o.push_str(
+            "\n## Table I after calibration, measured (`--verify`)\n\nThe same release tests, with the motors \
+             held where the calibrated file puts them for each commanded stiffness (the stack kept running on \
+             its own file; the experiment published those references in the inverter's place).\n\n\
+             | commanded, N m/rad | identified, N m/rad | off | before calibration, off |",
+        );
+        if lab.sim {
+            o.push_str(" simulator truth |");
+        }
+        o.push_str("\n|---|---|---|---|");
+        if lab.sim {
+            o.push_str("---|");
+        }
+        o.push('\n');
+        for (v, t) in verified.iter().zip(tests) {
+            o.push_str(&format!(
+                "| {:.3} | {:.4} ± {:.4} | {:+.2} % | {:+.2} % |",
+                v.commanded_stiffness,
+                v.k_j,
+                v.k_j_std,
+                100.0 * (v.k_j - v.commanded_stiffness) / v.commanded_stiffness,
+                100.0 * (t.k_j - t.commanded_stiffness) / t.commanded_stiffness,
+            ));
+            if lab.sim {
+                o.push_str(&format!(
+                    " {} |",
+                    v.true_stiffness.map_or("-".into(), |x| format!("{x:.4}"))
+                ));
+            }
+            o.push('\n');
+        }
+    }
+    o.push_str(
+        "\nEach test's report and plots are in its `k<stiffness>` directory (the verification's in \
+         `verify/`).\n",
     );
     o
 }

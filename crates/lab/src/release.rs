@@ -6,13 +6,14 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use vsj_bus::SimTruth;
+use vsj_control::{JointTarget, MotorAngles};
 use vsj_ident::release::{FreeResponseFit, JointParams, ReleaseDetector, detect_release, fit_free_response};
 use vsj_model::RigParams;
 
 use crate::LabError;
 use crate::files::{pct, write_json, write_text};
 use crate::progress::Progress;
-use crate::session::{Hold, Lab, Recording};
+use crate::session::{Hold, Lab, ModelHold, Recording};
 
 /// Options of one release test.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -200,6 +201,64 @@ pub(crate) fn run_release(
     opts: &ReleaseOptions,
     progress: &mut Progress,
 ) -> Result<ReleaseRun, LabError> {
+    check_options(opts)?;
+    settle_at(lab, k, progress)?;
+    deflect_release_record(lab, k, opts, progress)
+}
+
+/// How long the motors take to move from the inverter's angles to the lab model's.
+const MODEL_RAMP: Duration = Duration::from_secs(1);
+
+/// [`run_release`] with the motors held where the *lab's* model puts them for
+/// `theta_j = 0` at `k` N m/rad, rather than where the stack's inverter (its own rig
+/// file) does: what a stack running on the lab's rig file would hold. `vsj calibrate
+/// --verify` measures the calibrated file's Table I this way without restarting the
+/// stack. The inverter brings the joint there and settles it first; the lab then ramps
+/// the references to its model's angles in [`MODEL_RAMP`], settles again, and hands the
+/// references back to the inverter at the end (also on an error).
+///
+/// # Errors
+/// As [`run_release`], or the lab's model cannot hold `k` at 0 deg.
+pub(crate) fn run_release_on_lab_model(
+    lab: &mut Lab,
+    k: f64,
+    opts: &ReleaseOptions,
+    progress: &mut Progress,
+) -> Result<ReleaseRun, LabError> {
+    check_options(opts)?;
+    settle_at(lab, k, progress)?;
+    let target = lab
+        .inv
+        .invert(&JointTarget {
+            theta_j: 0.0,
+            stiffness: k,
+            tau_e: 0.0,
+        })
+        .map_err(|source| LabError::Unreachable { theta_j: 0.0, source })?;
+    let from = lab.inverter_ref.map_or(
+        MotorAngles {
+            theta_a: lab.last.theta_a,
+            theta_b: lab.last.theta_b,
+        },
+        |(r, _)| MotorAngles {
+            theta_a: r.theta_a_ref,
+            theta_b: r.theta_b_ref,
+        },
+    );
+    lab.model_hold = Some(ModelHold::ramp(from, target, MODEL_RAMP));
+    let run = (|| {
+        while !lab.model_hold.is_some_and(|h| h.arrived()) {
+            lab.step()?;
+            progress.tick("moving the motors to the calibrated model's angles");
+        }
+        lab.wait_settled(None, Duration::from_secs(15), progress)?;
+        deflect_release_record(lab, k, opts, progress)
+    })();
+    lab.model_hold = None;
+    run
+}
+
+fn check_options(opts: &ReleaseOptions) -> Result<(), LabError> {
     if !(opts.record_s >= 0.2 && opts.record_s <= 30.0) {
         return Err(LabError::BadOptions(format!(
             "--record must be 0.2..30 s (got {})",
@@ -212,13 +271,27 @@ pub(crate) fn run_release(
             opts.deflect.to_degrees()
         )));
     }
+    Ok(())
+}
+
+/// The setpoint `theta_j = 0` at `k`, through the inverter, settled.
+fn settle_at(lab: &mut Lab, k: f64, progress: &mut Progress) -> Result<(), LabError> {
     progress.set(0.0, &format!("setpoint 0 deg, {k} N m/rad"));
     let st = lab.send_setpoint(0.0, k)?;
     lab.hold = Hold::At {
         theta_j: 0.0,
         stiffness: k,
     };
-    lab.wait_settled(Some(st.setpoint_id), Duration::from_secs(15), progress)?;
+    lab.wait_settled(Some(st.setpoint_id), Duration::from_secs(15), progress)
+}
+
+/// Deflects the settled joint, releases it and fits its free response.
+fn deflect_release_record(
+    lab: &mut Lab,
+    k: f64,
+    opts: &ReleaseOptions,
+    progress: &mut Progress,
+) -> Result<ReleaseRun, LabError> {
     let mut rec = Recording::default();
     let release_seq = if lab.sim {
         sim_deflect_and_release(lab, k, opts.deflect, &mut rec, progress)?

@@ -30,6 +30,46 @@ pub(crate) enum Hold {
     Here { stiffness: f64 },
 }
 
+/// Motor references an experiment publishes at every step in the inverter's place,
+/// from its own model (`vsj calibrate --verify`: the calibrated one), ramped in
+/// linearly from where the references were.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ModelHold {
+    from: MotorAngles,
+    to: MotorAngles,
+    start: Instant,
+    ramp: Duration,
+}
+
+impl ModelHold {
+    pub(crate) fn ramp(from: MotorAngles, to: MotorAngles, ramp: Duration) -> ModelHold {
+        ModelHold {
+            from,
+            to,
+            start: Instant::now(),
+            ramp,
+        }
+    }
+
+    /// Whether the ramp is over.
+    pub(crate) fn arrived(&self) -> bool {
+        self.start.elapsed() >= self.ramp
+    }
+
+    /// The reference now, rad, and its rate, rad/s.
+    fn now(&self) -> (MotorAngles, (f64, f64)) {
+        let ramp = self.ramp.as_secs_f64().max(1e-3);
+        let u = (self.start.elapsed().as_secs_f64() / ramp).min(1.0);
+        let (da, db) = (self.to.theta_a - self.from.theta_a, self.to.theta_b - self.from.theta_b);
+        let angles = MotorAngles {
+            theta_a: self.from.theta_a + u * da,
+            theta_b: self.from.theta_b + u * db,
+        };
+        let omega = if u < 1.0 { (da / ramp, db / ramp) } else { (0.0, 0.0) };
+        (angles, omega)
+    }
+}
+
 /// New samples from one wake-up.
 #[derive(Debug, Default)]
 pub(crate) struct Batch {
@@ -124,6 +164,8 @@ pub struct Lab {
     pub(crate) tau_e: f64,
     pub(crate) driving: bool,
     pub(crate) hold: Hold,
+    /// References published at every step from the lab's own model, if any.
+    pub(crate) model_hold: Option<ModelHold>,
 }
 
 impl Lab {
@@ -170,6 +212,7 @@ impl Lab {
             tau_e: 0.0,
             driving: false,
             hold: Hold::Nothing,
+            model_hold: None,
         };
         // Sensor samples must flow; a simulator shows itself by its truth.
         let t0 = Instant::now();
@@ -208,6 +251,13 @@ impl Lab {
     /// The rig parameters the experiments use.
     pub fn rig(&self) -> &RigParams {
         &self.rig
+    }
+
+    /// Uses `rig` from now on for the experiments' own model (the references of a
+    /// [`ModelHold`], the feed-forward torques, the analysis). The stack keeps its own.
+    pub(crate) fn use_rig(&mut self, rig: RigParams) {
+        self.inv = ExactInverter::new(&rig);
+        self.rig = rig;
     }
 
     /// One wait for sensor samples (at most `timeout`), then everything new.
@@ -251,6 +301,10 @@ impl Lab {
             truths.append(&mut b.truths);
             if !b.sensors.is_empty() {
                 b.truths = truths;
+                if let Some(h) = self.model_hold {
+                    let (angles, omega) = h.now();
+                    self.publish_reference(angles, omega)?;
+                }
                 return Ok(b);
             }
             if self.last_rx.elapsed() > Duration::from_secs(2) {
@@ -408,6 +462,7 @@ impl Lab {
     /// Returns what it did. Uses no bus waits (they end at once after Ctrl-C).
     pub fn make_safe(&mut self) -> String {
         let mut done = Vec::new();
+        self.model_hold = None;
         if self.sim || self.tau_e != 0.0 {
             match self.set_torque(0.0) {
                 Ok(()) => done.push("external torque removed".to_string()),
