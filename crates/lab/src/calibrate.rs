@@ -140,6 +140,7 @@ pub fn calibrate(lab: &mut Lab, opts: &CalibrateOptions, dir: &Path) -> Result<C
             )?);
         }
     }
+    calibration_figure(&results, &predicted_after, &verified, &dir.join("calibration.png"))?;
     let markdown = report(lab, opts, &fitted, &results, &predicted_after, &verified);
     write_text(&dir.join("report.md"), &markdown)?;
     let result = CalibrateResult {
@@ -325,6 +326,89 @@ fn fmt_sig(v: f64) -> String {
     }
 }
 
+/// `calibration.png`: Table I as a figure. Identified against commanded stiffness before
+/// calibration, the calibrated model's prediction, and (with `--verify`) the measured
+/// values after, beside the line identified = commanded; and each one's error in %.
+fn calibration_figure(
+    tests: &[ReleaseResult],
+    predicted_after: &[f64],
+    verified: &[ReleaseResult],
+    path: &Path,
+) -> Result<(), LabError> {
+    use vsj_ident::plot::{FITTED, Figure, GREY, Legend, MEASURED, Panel, REFERENCE, Style, Trace, render};
+    let commanded: Vec<f64> = tests.iter().map(|t| t.commanded_stiffness).collect();
+    let (lo, hi) = commanded
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| (a.min(c), b.max(c)));
+    // Points off the frame's edges.
+    let pad = (0.08 * (hi - lo)).max(0.5);
+    let (lo, hi) = (lo - pad, hi + pad);
+    let identified =
+        |rs: &[ReleaseResult]| -> Vec<(f64, f64)> { rs.iter().map(|r| (r.commanded_stiffness, r.k_j)).collect() };
+    let off = |pts: &[(f64, f64)]| -> Vec<(f64, f64)> { pts.iter().map(|&(c, k)| (c, 100.0 * (k - c) / c)).collect() };
+    let before = identified(tests);
+    let predicted: Vec<(f64, f64)> = commanded.iter().copied().zip(predicted_after.iter().copied()).collect();
+    let after = identified(verified);
+    let mut table = vec![
+        Trace::new("identified = commanded", vec![(lo, lo), (hi, hi)], GREY, Style::Dashed),
+        Trace::new("before (rig file)", before.clone(), FITTED, Style::Markers),
+    ];
+    let mut errors = vec![
+        Trace::new("", vec![(lo, 0.0), (hi, 0.0)], GREY, Style::Dashed),
+        Trace::new("before (rig file)", off(&before), FITTED, Style::Markers),
+    ];
+    if after.is_empty() {
+        table.push(Trace::new(
+            "model after calibration (predicted)",
+            predicted,
+            REFERENCE,
+            Style::HollowMarkers,
+        ));
+    } else {
+        table.push(Trace::new(
+            "after, measured (--verify)",
+            after.clone(),
+            MEASURED,
+            Style::Markers,
+        ));
+        errors.push(Trace::new(
+            "after, measured (--verify)",
+            off(&after),
+            MEASURED,
+            Style::Markers,
+        ));
+    }
+    render(
+        &Figure {
+            caption: "Calibration: Table I before and after".into(),
+            grid: (1, 2),
+            size: (1300, 520),
+            panels: vec![
+                Panel {
+                    title: "identified against commanded stiffness".into(),
+                    x_label: "commanded stiffness (N m/rad)".into(),
+                    y_label: "identified stiffness k_j (N m/rad)".into(),
+                    traces: table,
+                    x_range: Some((lo, hi)),
+                    legend: Legend::UpperLeft,
+                    ..Panel::default()
+                },
+                Panel {
+                    title: "identified against commanded, off by".into(),
+                    x_label: "commanded stiffness (N m/rad)".into(),
+                    y_label: "(k_j - commanded) / commanded (%)".into(),
+                    traces: errors,
+                    x_range: Some((lo, hi)),
+                    legend: Legend::UpperRight,
+                    ..Panel::default()
+                },
+            ],
+        },
+        path,
+    )
+    .map_err(LabError::ident("calibration.png"))
+}
+
 fn report(
     lab: &Lab,
     opts: &CalibrateOptions,
@@ -363,7 +447,14 @@ fn report(
         ));
     }
     o.push_str(&format!(
-        "\nReduced chi-square of the stiffness ratio over the tests: {:.2}.\n\n",
+        "| string length L0, m | {} | not fitted | - | no: kept the rig file's |\n",
+        fmt_sig(lab.rig.strings.unloaded_length_m)
+    ));
+    o.push_str(&format!(
+        "\nThe string lengths are not fitted: the release tests (all at `theta_j = 0`) fit `K` alone, and a \
+         length error would show only as a stiffness ratio that changes with the motor angles (the reduced \
+         chi-square below); measure the lengths on the rig.\n\nReduced chi-square of the stiffness ratio \
+         over the tests: {:.2}.\n\n",
         f.k_chi2_reduced
     ));
     o.push_str("## Table I: commanded against identified\n\n| commanded, N m/rad | identified (rig file), N m/rad | off | model after calibration, N m/rad | off |");
@@ -437,8 +528,8 @@ fn report(
         }
     }
     o.push_str(
-        "\nEach test's report and plots are in its `k<stiffness>` directory (the verification's in \
-         `verify/`).\n",
+        "\n![Table I before and after](calibration.png)\n\nEach test's report and plots are in its \
+         `k<stiffness>` directory (the verification's in `verify/`).\n",
     );
     o
 }
