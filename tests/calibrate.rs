@@ -20,39 +20,17 @@ use serde_json::Value;
 
 const STIFFNESSES: [f64; 4] = [5.0, 7.0, 10.0, 13.0];
 
-/// `text` with `key = <old>` in `[table]` replaced by `key = value` (comments dropped).
-fn set_key(text: &str, table: &str, key: &str, value: &str) -> String {
-    let mut out = String::new();
-    let mut in_table = false;
-    let mut done = false;
-    for line in text.lines() {
-        let t = line.trim_start();
-        if t.starts_with('[') {
-            in_table = t.trim_end().trim_end_matches(|c: char| c != ']') == format!("[{table}]");
-        }
-        if in_table && !done && t.split('=').next().is_some_and(|k| k.trim() == key) {
-            out.push_str(&format!("{key} = {value}\n"));
-            done = true;
-        } else {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    assert!(done, "no {key} in [{table}]");
-    out
-}
-
 /// The plant's rig file and simulator file, and a launch file that runs the simulator
 /// in lockstep on them.
 fn mismatched_plant(dir: &Path) -> PathBuf {
     std::fs::create_dir_all(dir).expect("test dir");
     let rig = std::fs::read_to_string(config("rig.toml")).expect("rig.toml");
-    let rig = set_key(&rig, "strings", "stiffness_n", "3300.0");
-    let rig = set_key(&rig, "damping", "b0_nms", "0.012");
+    let rig = set_toml_key(&rig, "strings", "stiffness_n", "3300.0");
+    let rig = set_toml_key(&rig, "damping", "b0_nms", "0.012");
     let plant = dir.join("plant.toml");
     std::fs::write(&plant, rig).expect("plant file");
     let sim = std::fs::read_to_string(config("sim.toml")).expect("sim.toml");
-    let sim = set_key(&sim, "force_sensor", "bias_a_n", "0.3");
+    let sim = set_toml_key(&sim, "force_sensor", "bias_a_n", "0.3");
     let sim_path = dir.join("sim.toml");
     std::fs::write(&sim_path, sim).expect("sim file");
     let launch = std::fs::read_to_string(config("launch.toml")).expect("launch.toml");
@@ -181,6 +159,8 @@ fn calibration_closes_the_gap_between_commanded_and_identified_stiffness() {
     }
     let report_md = std::fs::read_to_string(work.join("report").join("report.md")).expect("report.md");
     assert!(report_md.contains("Table I after calibration, measured"), "{report_md}");
+    let figure = std::fs::metadata(work.join("report").join("calibration.png")).expect("calibration.png");
+    assert!(figure.len() > 10_000, "calibration.png is {} bytes", figure.len());
     let text = std::fs::read_to_string(&calibrated).expect("the calibrated rig file");
     assert!(text.starts_with("# Calibrated by `vsj calibrate`"), "{text}");
     assert!(work.join("report").join("report.md").is_file());

@@ -102,13 +102,9 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-#[test]
-fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
-    let mut stack = Stack::start("kest", &lockstep_launch());
-    stack.wait_running(
-        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
-        Duration::from_secs(60),
-    );
+/// The scripted session on `stack`: every estimate and truth of it, and where each of
+/// its 8 steps starts in the estimates.
+fn run_session(stack: &Stack) -> (Session, Vec<usize>) {
     let bus = Bus::open(&stack.instance, "test-stiffness-estimate").expect("bus");
     let mut s = Session {
         truth: bus.subscriber::<SimTruth>().expect("truth"),
@@ -118,10 +114,12 @@ fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
         truths: HashMap::new(),
         estimates: Vec::new(),
     };
+    let mut steps = Vec::new();
     let mut rng = Lcg(14);
     for step in 0..8 {
+        steps.push(s.estimates.len());
         let (deg, k) = (rng.in_range(-30.0, 30.0), rng.in_range(6.0, 12.0));
-        setpoint(&stack, deg, k);
+        setpoint(stack, deg, k);
         // Moving to it and holding.
         s.collect_for(Duration::from_millis(2500));
         // A push of a few degrees, held, then let go at once (the joint swings) or
@@ -141,13 +139,23 @@ fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
     }
     s.torque(0.0);
     s.collect_for(Duration::from_millis(100));
-    drop(stack);
+    (s, steps)
+}
 
+/// A session's valid online estimates per step: their mean relative error against the
+/// truth, and the median of their own standard error relative to the truth (`None`:
+/// fewer than 20 valid in that step).
+type PerStep = Vec<Option<(f64, f64)>>;
+
+/// Judges a session (`rate`: its label): the claims of the issue, asserted; returns the
+/// per-step view for comparing rates.
+fn judge(rate: &str, s: &Session, steps: &[usize]) -> PerStep {
     let mut errors = Vec::new();
     let mut z = Vec::new();
     let mut paired = 0usize;
     let mut force_errors = Vec::new();
-    for e in &s.estimates {
+    let mut per_step: Vec<Vec<(f64, f64)>> = vec![Vec::new(); steps.len()];
+    for (i, e) in s.estimates.iter().enumerate() {
         let Some(t) = s.truths.get(&e.seq) else {
             continue;
         };
@@ -159,11 +167,13 @@ fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
             assert!(e.online_std > 0.0 && e.online_std.is_finite(), "{e:?}");
             errors.push(((e.online - t.stiffness) / t.stiffness).abs());
             z.push((e.online - t.stiffness).abs() / e.online_std);
+            let step = steps.iter().rposition(|&from| from <= i).unwrap_or(0);
+            per_step[step].push(((e.online - t.stiffness) / t.stiffness, e.online_std / t.stiffness));
         }
     }
     assert!(
         paired * 10 >= s.estimates.len() * 9,
-        "only {paired} of {} estimates paired with a truth sample",
+        "{rate}: only {paired} of {} estimates paired with a truth sample",
         s.estimates.len()
     );
     let valid = errors.len();
@@ -172,7 +182,7 @@ fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
     force_errors.sort_by(f64::total_cmp);
     let within = errors.iter().filter(|&&x| x <= 0.05).count();
     eprintln!(
-        "{paired} estimates paired with the truth; online valid in {valid} ({:.1} %): error median {:.2} %, p99 {:.2} %, max {:.2} %; \
+        "{rate}: {paired} estimates paired with the truth; online valid in {valid} ({:.1} %): error median {:.2} %, p99 {:.2} %, max {:.2} %; \
          {within} within 5 % ({:.2} %); |error|/std median {:.2}, p99 {:.2}; force model (valid {}): median {:.2} %, p99 {:.2} %",
         100.0 * valid as f64 / paired.max(1) as f64,
         100.0 * percentile(&errors, 0.5),
@@ -188,15 +198,88 @@ fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
     // Eight pushes released: each gives at least a few hundred ms of swinging.
     assert!(
         valid >= 1000,
-        "the online estimate was valid in only {valid} of {paired} readings: the releases should determine it"
+        "{rate}: the online estimate was valid in only {valid} of {paired} readings: the releases should determine it"
     );
     assert!(
         within * 100 >= valid * 99,
-        "valid online estimates within 5 % of the truth: {within} of {valid}"
+        "{rate}: valid online estimates within 5 % of the truth: {within} of {valid}"
     );
     assert!(
         percentile(&z, 0.5) < 5.0,
-        "the online estimate's standard error understates its error: median |error|/std {:.2}",
+        "{rate}: the online estimate's standard error understates its error: median |error|/std {:.2}",
         percentile(&z, 0.5)
     );
+    per_step
+        .into_iter()
+        .map(|v| {
+            (v.len() >= 20).then(|| {
+                let mean = v.iter().map(|&(e, _)| e).sum::<f64>() / v.len() as f64;
+                let mut sd: Vec<f64> = v.iter().map(|&(_, s)| s).collect();
+                sd.sort_by(f64::total_cmp);
+                (mean, percentile(&sd, 0.5))
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn a_valid_online_estimate_is_within_5_percent_of_the_truth() {
+    let mut stack = Stack::start("kest", &lockstep_launch());
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        Duration::from_secs(60),
+    );
+    let (s, steps) = run_session(&stack);
+    drop(stack);
+    let at_1khz = judge("1 kHz", &s, &steps);
+
+    // The same session on a rig at 4 kHz: the estimator sizes its window and its filters
+    // from the rig file's frame rate, so it gives the same estimates, within their noise.
+    let dir = std::env::temp_dir().join(format!("vsj-test-kest4k-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("test dir");
+    let rig = std::fs::read_to_string(config("rig.toml")).expect("rig.toml");
+    let rig = set_toml_key(&rig, "io", "frame_rate_hz", "4000");
+    // 60 % of the period, as `vsj bench loop --rate 4000` does.
+    let rig = set_toml_key(&rig, "io", "command_deadline_us", "150");
+    let rig = set_toml_key(
+        &rig,
+        "control",
+        "pid_gains",
+        &format!("\"{}\"", config("pid.toml").display()),
+    );
+    let rig_path = dir.join("rig-4khz.toml");
+    std::fs::write(&rig_path, rig).expect("rig file");
+    let launch = launch_with_sim_args(&dir, &["--lockstep", "--frame-rate", "4000"]);
+    let mut stack = Stack::start_on_rig(vsj_bus::Instance::unique("kest4k"), &launch, &rig_path);
+    stack.wait_running(
+        &[("rig-sim", 0), ("io", 0), ("estimator", 0), ("inverter", 0), ("pid", 0)],
+        Duration::from_secs(60),
+    );
+    let (s4, steps4) = run_session(&stack);
+    drop(stack);
+    let at_4khz = judge("4 kHz", &s4, &steps4);
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut compared = 0;
+    for (i, (a, b)) in at_1khz.iter().zip(&at_4khz).enumerate() {
+        let (Some((e1, n1)), Some((e4, n4))) = (a, b) else {
+            continue;
+        };
+        compared += 1;
+        let bound = 3.0 * n1.hypot(*n4);
+        eprintln!(
+            "step {i}: mean error of the valid online estimates {:+.3} % at 1 kHz, {:+.3} % at 4 kHz (their noise {:.3} %, {:.3} %)",
+            100.0 * e1,
+            100.0 * e4,
+            100.0 * n1,
+            100.0 * n4
+        );
+        assert!(
+            (e4 - e1).abs() <= bound,
+            "step {i}: the 4 kHz estimate is off by {:+.3} %, the 1 kHz one by {:+.3} %: more apart than 3 x their noise ({:.3} %)",
+            100.0 * e4,
+            100.0 * e1,
+            100.0 * bound
+        );
+    }
+    assert!(compared >= 4, "only {compared} steps had valid estimates at both rates");
 }

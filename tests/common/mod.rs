@@ -293,6 +293,28 @@ pub fn launch_with_sim_args(dir: &Path, extra: &[&str]) -> PathBuf {
     path
 }
 
+/// `text` with `key = <old>` in `[table]` replaced by `key = value` (comments dropped).
+pub fn set_toml_key(text: &str, table: &str, key: &str, value: &str) -> String {
+    let mut out = String::new();
+    let mut in_table = false;
+    let mut done = false;
+    for line in text.lines() {
+        let t = line.trim_start();
+        if t.starts_with('[') {
+            in_table = t.trim_end().trim_end_matches(|c: char| c != ']') == format!("[{table}]");
+        }
+        if in_table && !done && t.split('=').next().is_some_and(|k| k.trim() == key) {
+            out.push_str(&format!("{key} = {value}\n"));
+            done = true;
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    assert!(done, "no {key} in [{table}]");
+    out
+}
+
 /// The shipped launch file with the simulator in lockstep (`vsj-rig-sim --lockstep`):
 /// rig time waits for the host, so a host stall slows the simulation instead of
 /// leaving the motors on their last torque until the watchdog trips. For the tests that
