@@ -71,6 +71,8 @@ pub(super) struct Run {
     /// CPU.
     pub steal_ms: Vec<f64>,
     pub hold_cycles: u64,
+    /// Frames without a cycle: read only together with the next one (published as
+    /// stale, not answered), or lost.
     pub seq_gaps: u64,
     pub processes: Vec<ProcessRun>,
     /// Every process of the set, % of one core.
@@ -194,8 +196,18 @@ pub(super) fn run_text(r: &Run) -> String {
     }
     let _ = writeln!(
         o,
-        "  missed deadlines          {} ({:.2} per 10^4 cycles) in {} runs, the longest {} cycles; hold cycles {}; sequence gaps {}",
-        r.missed_deadlines, r.missed_per_10k, r.miss_runs, r.longest_miss_run, r.hold_cycles, r.seq_gaps
+        "  missed deadlines          {} ({:.2} per 10^4 cycles) in {} runs, the longest {} cycles; hold cycles {}",
+        r.missed_deadlines, r.missed_per_10k, r.miss_runs, r.longest_miss_run, r.hold_cycles
+    );
+    // A frame vsj-io read only together with the next one is published (flagged stale)
+    // but not answered: no cycle, so no deadline to miss, yet the rig got no command
+    // for it.
+    let frames = r.cycles.saturating_add(r.seq_gaps).max(1);
+    let _ = writeln!(
+        o,
+        "  frames not answered       {} ({:.2} per 10^4 frames): read only with the next one (vsj-io answers the newest), or lost",
+        r.seq_gaps,
+        1e4 * r.seq_gaps as f64 / frames as f64
     );
     if !r.steal_ms.is_empty() {
         let steal: Vec<String> = r.steal_ms.iter().map(|s| format!("{s:.0}")).collect();
